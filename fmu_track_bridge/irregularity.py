@@ -337,3 +337,29 @@ def write_csv_profile(path: str, x: np.ndarray, profile: dict[str, np.ndarray]) 
     cols = [np.asarray(x, dtype=float)] + [np.asarray(profile[k], dtype=float) for k in RAILS]
     np.savetxt(path, np.column_stack(cols), delimiter=",", header=",".join(("x",) + RAILS),
                comments="", fmt="%.17g")
+
+
+#: length (m) over which the irregularity is faded in ahead of the train's start position,
+#: so that a train set down in static equilibrium does not start with a velocity jump
+FADE_IN_LENGTH = 20.0
+
+
+def fade_in(evaluate, x0: float, length: float = FADE_IN_LENGTH):
+    """``evaluate`` (x → dict of rail profiles and their ``*_dx`` slopes) multiplied by a
+    smooth ramp w(x): 0 before x0, 1 after x0 + length (w = sin² of the position in the
+    ramp); slopes by the product rule."""
+    def f(x: np.ndarray) -> dict[str, np.ndarray]:
+        x = np.asarray(x, dtype=float)
+        s = np.clip((x - x0) / length, 0.0, 1.0)
+        w = np.sin(0.5 * np.pi * s) ** 2
+        inside = (s > 0) & (s < 1)
+        dw = np.where(inside, 0.5 * np.pi / length * np.sin(np.pi * s), 0.0)
+        d = evaluate(x)
+        out = {}
+        for k, val in d.items():
+            if k.endswith("_dx"):
+                out[k] = w * val + dw * d[k[:-3]]
+            else:
+                out[k] = w * val
+        return out
+    return f

@@ -128,6 +128,66 @@ class TrackBridgeModel:
             out.update(self.track.dof_counts())
         return out
 
+    def dof_x(self) -> np.ndarray:
+        """x (m) of the node of every DOF (girders, rails, slab); NaN for DOFs without a
+        position along the track (pier tops), which a truncation window always keeps."""
+        x = np.full(self.n_dofs, np.nan)
+        lines = list(self.bridge.girders) + (list(self.track.rails) if self.track else [])
+        for g in lines:
+            x[g.dof0:g.dof0 + g.n_dofs] = np.repeat(g.x_nodes, 6)
+        if self.track is not None:
+            slab = self.track.slab
+            for name in ("w", "rx", "ry", "v", "rz"):
+                try:
+                    xs, _, dofs = slab.node_dofs(name)
+                except ValueError:
+                    continue
+                x[dofs] = xs
+        return x
+
+    # -- contacts -----------------------------------------------------------------------
+    #: lateral offset (m) of the contact line of each side from the track centre line
+    #: when there is no track (the wheels run on the girder's deck on the rail lines)
+    NO_TRACK_RAIL_Y = (-0.75, 0.75)
+
+    def contact_interp(self, side: int, x: np.ndarray, component: str, deriv: int = 0
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Interpolation ``(idx, val, inside)`` (n, 6) of the running line of ``side``
+        (0 left, 1 right) at x: the rail centroid on a slab track, else the girder's deck
+        point under the rail line (rigidly linked, so roll adds rx·dy to uz)."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        if self.track is not None:
+            return self.track.rails[side].interp(x, component, deriv=deriv)
+        g = self.bridge.girders[0]
+        return self.bridge.interp(x, component, dy=self.NO_TRACK_RAIL_Y[side] - g.y,
+                                  deriv=deriv)
+
+    def contact_locate(self, side: int, x: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """Element of the running line of ``side`` under each x: ``(base, L, xi, inside,
+        dy)`` — first global DOF of the element (12 DOFs follow), its length (m), the local
+        coordinate, the inside-mask and the lateral offset (m) of the running line from the
+        beam axis (the kernel of :meth:`contact_interp`)."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        if self.track is not None:
+            line = self.track.rails[side]
+            e, xi, inside = line.locate(x)
+            return (line.dof0 + 6 * e, line.x_nodes[e + 1] - line.x_nodes[e], xi, inside,
+                    0.0)
+        x1, x2, base = self.bridge._element_table()
+        e = np.clip(np.searchsorted(x1, x, side="right") - 1, 0, x1.size - 1)
+        inside = (x >= x1[e]) & (x <= x2[e])
+        L = x2[e] - x1[e]
+        xi = np.clip((x - x1[e]) / L, 0.0, 1.0)
+        return base[e], L, xi, inside, self.NO_TRACK_RAIL_Y[side] - self.bridge.girders[0].y
+
+    def contact_dofs(self) -> np.ndarray:
+        """Every DOF a contact interpolation can touch (the rails, or the girders)."""
+        if self.track is not None:
+            return np.concatenate([np.arange(r.dof0, r.dof0 + r.n_dofs)
+                                   for r in self.track.rails])
+        return self.bridge.girder_dofs()
+
     # -- loads ------------------------------------------------------------------------
     def vertical_load_interp(self, x: np.ndarray, side: int | None = None
                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

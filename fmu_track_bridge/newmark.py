@@ -57,8 +57,40 @@ class Factorization:
         return self.lu.solve(b[self.perm])[self.inv]
 
 
-def factorize(A: sp.spmatrix) -> Factorization:
-    """Factor a structurally symmetric sparse matrix; the result has ``solve(b)``."""
+class Cholesky:
+    """Sparse Cholesky factor of a symmetric positive definite matrix (CHOLMOD through
+    cholespy, its own fill-reducing order). ``solve`` takes a vector (n,) or a block (n, k).
+
+    On the paper's 24k-DOF Newmark matrix one solve takes ~1.2 ms against ~5.4 ms for
+    SuperLU in RCM order (benchmarks/track_bridge_assembly.py).
+    """
+
+    def __init__(self, A: sp.spmatrix) -> None:
+        from cholespy import CholeskySolverD, MatrixType
+
+        C = sp.coo_matrix(A)
+        self.n = C.shape[0]
+        self._solver = CholeskySolverD(self.n, C.row.astype(np.int32), C.col.astype(np.int32),
+                                       C.data.astype(np.float64), MatrixType.COO)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        x = np.empty_like(b)
+        self._solver.solve(b, x)
+        return x
+
+
+def factorize(A: sp.spmatrix, spd: bool = False) -> Factorization | Cholesky:
+    """Factor a structurally symmetric sparse matrix; the result has ``solve(b)``.
+
+    ``spd=True`` (symmetric positive definite, e.g. a Newmark effective matrix of a
+    supported structure) uses sparse Cholesky when cholespy is installed, else LU.
+    """
+    if spd:
+        try:
+            return Cholesky(A)
+        except ImportError:
+            pass
     return Factorization(A)
 
 
@@ -82,7 +114,7 @@ class Newmark:
         self.a4 = g / b - 1.0
         self.a5 = dt * (g / (2.0 * b) - 1.0)
         self.K_eff = (self.K + self.a0 * self.M + self.a1 * self.C).tocsc()
-        self.lu = factorize(self.K_eff)
+        self.lu = factorize(self.K_eff, spd=True)
 
     def initial_acceleration(self, u0: np.ndarray, v0: np.ndarray, f0: np.ndarray
                              ) -> np.ndarray:

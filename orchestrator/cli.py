@@ -45,6 +45,15 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="check a scenario; print it with defaults filled")
     _add_scenario(p)
 
+    p = sub.add_parser("study", help="parameter studies (boundary-length: paper §3.3)")
+    p.add_argument("kind", choices=["boundary-length"], help="which study")
+    _add_scenario(p)
+    p.add_argument("--lb", type=float, nargs="+", default=[10, 20, 30, 40, 50],
+                   metavar="M", help="boundary lengths l_b (m), default 10 20 30 40 50")
+    p.add_argument("--spans", type=float, nargs="+", default=[20.0, 32.6], metavar="M",
+                   help="span lengths (m), default 20 32.6")
+    p.add_argument("--out", default=None, help="output folder (default: out/study_<kind>)")
+
     p = sub.add_parser("keys", help="print the scenario key reference (Markdown)")
     p.add_argument("--write", default=None, metavar="PATH", help="write it to a file")
     return ap
@@ -84,7 +93,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 130
     plot = None
     if sc["output"]["plots"]:
-        plot = plot_vehicle(out) if summary["method"] == "rigid_track" else plot_histories(out)
+        if summary["method"] == "rigid_track":
+            plot = plot_vehicle(out)
+        elif summary["method"] == "monolithic":
+            plot = f"{plot_histories(out)}  {plot_vehicle(out)}"
+        else:
+            plot = plot_histories(out)
     _print_summary(summary, out, plot)
     return 0
 
@@ -131,8 +145,28 @@ def _cmd_keys(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .run import RunError
+    from .study import boundary_length_study, render_table
+
+    raw = scn.apply_overrides(scn.read_toml(args.scenario), args.overrides)
+    scn.validate(raw)
+    out = Path(args.out) if args.out else Path("out") / "study_boundary_length"
+    try:
+        table = boundary_length_study(raw, args.lb, args.spans, out, str(args.scenario))
+    except RunError as exc:
+        print(f"error: run failed: {exc}; results so far are in {out}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print(f"interrupted; results so far are in {out}", file=sys.stderr)
+        return 130
+    print(render_table(table))
+    print(f"table: {out / 'boundary_length.md'}  plot: {out / 'boundary_length.png'}")
+    return 0
+
+
 _COMMANDS = {"run": _cmd_run, "modes": _cmd_modes, "static": _cmd_static,
-             "validate": _cmd_validate, "keys": _cmd_keys}
+             "validate": _cmd_validate, "study": _cmd_study, "keys": _cmd_keys}
 
 
 def main(argv: list[str] | None = None) -> int:

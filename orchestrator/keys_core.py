@@ -27,6 +27,14 @@ SECTION_DOCS = {
              "\"piers\"`): a pier-top node with lateral and vertical DOFs on ground springs and "
              "dashpots (paper Table A1), two bearings per girder end.",
     "output": "Monitors and files.",
+    "truncation": "Moving-window matrix truncation (paper §2.4): only the rail, slab and "
+                  "girder DOFs with x in [x_last_wheel − boundary_length, x_first_wheel + "
+                  "boundary_length] take part in a step (pier DOFs always); the others are "
+                  "held at rest in the unloaded equilibrium. The window is re-extracted "
+                  "(and its matrix refactored) when the train has moved `update_length`: it "
+                  "reaches `boundary_length + update_length` ahead of the first wheel.",
+    "solver": "The coupled (monolithic) train–track–bridge step: Newton on the wheel–rail "
+              "contact forces with the track eliminated exactly (Schur complement).",
 }
 
 KEYS: dict[str, list[Key]] = {
@@ -127,6 +135,21 @@ KEYS: dict[str, list[Key]] = {
         Key("slab_x", "float_list", [], "m", "slab monitor positions on the track centre "
             "line (global x), channels slab.x=<x>.uz/.az", lo=0.0),
         Key("plots", "bool", True, "-", "write PNG plots"),
+    ],
+    "truncation": [
+        Key("enabled", "bool", False, "-", "truncate the track–bridge matrices to a window "
+            "that moves with the train"),
+        Key("boundary_length", "float", 40.0, "m", "l_b: track kept before the first and "
+            "behind the last wheelset (paper §3.3: at least the span length)", lo=0.0,
+            lo_open=True, hi=1000.0),
+        Key("update_length", "float", 20.0, "m", "distance the train moves between two "
+            "re-extractions of the window", lo=0.0, lo_open=True, hi=1000.0),
+    ],
+    "solver": [
+        Key("tolerance", "float", 1.0e-9, "-", "Newton tolerance on the contact forces, "
+            "relative to the static wheel load", lo=0.0, lo_open=True, hi=1.0e-2),
+        Key("max_iterations", "int", 20, "-", "Newton iterations allowed per step", lo=1,
+            hi=1000),
     ],
 }
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from fmu_track_bridge.irregularity import fade_in
 from fmu_track_bridge.model import TrackBridgeModel
 from fmu_track_bridge.newmark import stability_message
 
@@ -205,31 +206,6 @@ def load_irregularity(sc: dict, x_range: tuple[float, float], scenario_path: str
         raise ScenarioError(f"[irregularity]: {exc}", "irregularity") from None
 
 
-#: length (m) over which the irregularity is faded in ahead of the train's start position,
-#: so that a train set down in static equilibrium does not start with a velocity jump
-FADE_IN_LENGTH = 20.0
-
-
-def faded(evaluate, x0: float, length: float = FADE_IN_LENGTH):
-    """``evaluate`` multiplied by a smooth ramp w(x): 0 before x0, 1 after x0 + length
-    (w = sin² of the position in the ramp), slopes by the product rule."""
-    def f(x: np.ndarray) -> dict[str, np.ndarray]:
-        x = np.asarray(x, dtype=float)
-        s = np.clip((x - x0) / length, 0.0, 1.0)
-        w = np.sin(0.5 * np.pi * s) ** 2
-        inside = (s > 0) & (s < 1)
-        dw = np.where(inside, 0.5 * np.pi / length * np.sin(np.pi * s), 0.0)
-        d = evaluate(x)
-        out = {}
-        for k, val in d.items():
-            if k.endswith("_dx"):
-                out[k] = w * val + dw * d[k[:-3]]
-            else:
-                out[k] = w * val
-        return out
-    return f
-
-
 def run_rigid_track(sc: dict, out_dir: str | Path, scenario_path: str = "") -> dict[str, Any]:
     """A vehicle on a rigid track with the scenario's irregularity; streams the vehicle's
     monitors (car-body, bogie and wheelset accelerations, wheel forces, Q/P, ΔP/P)."""
@@ -247,7 +223,7 @@ def run_rigid_track(sc: dict, out_dir: str | Path, scenario_path: str = "") -> d
     irr = load_irregularity(sc, (float(x0.min()) - 50.0, float(x0.max()) + x_far),
                             scenario_path)
     start = float(x0.max())
-    rows = simulate_rigid_track(sc, None if irr is None else faded(irr.evaluate, start))
+    rows = simulate_rigid_track(sc, None if irr is None else fade_in(irr.evaluate, start))
     t, first = next(rows)
     names = list(first)
     facts: dict[str, Any] = {"scenario": scenario_path, "method": "rigid_track",
@@ -281,6 +257,10 @@ def run(sc: dict, out_dir: str | Path, scenario_path: str = "") -> dict[str, Any
         return run_moving_force(sc, out_dir, scenario_path)
     if model != "moving_force" and track == "rigid":
         return run_rigid_track(sc, out_dir, scenario_path)
+    if model != "moving_force":
+        from .monolithic import run_monolithic
+
+        return run_monolithic(sc, out_dir, scenario_path)
     raise ScenarioError(
         f"train.model = {model!r} on track.type = {track!r} is not available in this "
         "version: `ttbi run` supports train.model = 'moving_force' on track.type = 'none' "

@@ -69,7 +69,7 @@ def test_paper_case_builds_with_each_slab_element(element: str) -> None:
     counts = model.dof_counts()
     assert counts["girder"] == 3 * 31 * 6 and counts["pier"] == 8
     assert counts["rail"] > 2 * 6 * 300 and counts["slab"] > 0
-    assert model.x_end == pytest.approx(100.0 + 3 * 32.6 + 2 * 0.1 + 20.0)
+    assert model.x_end == pytest.approx(100.0 + 3 * 32.6 + 2 * 0.1 + 80.0)
     assert build < 30.0  # the benchmark measures it; this only catches a blow-up
 
 

@@ -1,0 +1,567 @@
+"""Time stepping of the track–bridge under wheel–rail contact forces, with the moving-window
+matrix truncation of the paper (§2.4). One object serves the FMU slave and the monolithic
+solver.
+
+Call order (the co-simulation / FMU view)::
+
+    tb = TrackBridgeStepper.from_params(sections, n_wheelsets)
+    rail = tb.initialize(x0, Fz0, Fy0)           # static equilibrium at t = 0
+    rail = tb.trial_step(dt, x1, Fz1, Fy1)       # end-of-step positions and forces → rail
+    tb.commit()                                  # (trial_step any number of times first)
+    s = tb.get_state(); ...; tb.set_state(s)     # rollback, bit for bit
+    tb.monitors()                                # girder / slab / rail channels
+
+The monolithic solver splits a step so that the contact forces can be solved with the
+track eliminated exactly::
+
+    p = tb.predict(dt, x1)        # one solve: the response without contact forces
+    rail = p.rail(F)              # rail state for any forces F (nw, 2, 2): no solve
+    p.S                           # d(rail)/dF, the track's dynamic compliance at the contacts
+    tb.finish(p, F)               # one more solve: the end-of-step state under F (pending)
+    tb.commit()
+
+Conventions: SI units; x along the track, y to the right, z downward. Forces ``Fz`` (N,
++ pushes the rail down) and ``Fy`` (N, + pushes the rail to the right) act at the rail
+centroid (on a track-less bridge: on the girder under the rail line, y = ∓0.75 m).
+Rail outputs at each contact (arrays (n_wheelsets, 2), side 0 = left): ``z`` and ``y``
+displacement plus irregularity (m), ``vz`` and ``vy`` their total time derivatives along
+the moving contact (m/s: ∂u/∂t + v·∂u/∂x, irregularity slope included), ``phi`` the rail
+roll rx (rad, about +x).
+
+Truncation: with ``truncation.enabled`` only the DOFs whose node x lies in the window
+[lo, hi] (and the pier DOFs, which have no x) are integrated; the others are held at rest
+at zero, the unloaded equilibrium (the train's static deflection is inside the window). The
+window is [x_rear − l_b, x_front + l_b + update_length] when (re)extracted, and it is
+re-extracted before a step whose wheels would come closer than l_b to its front end; then
+the Newmark matrix of the window is factored (sparse Cholesky) once. DOFs that leave the
+window are set to rest at zero, DOFs that enter it start at rest at zero.
+
+Track compliance at the contacts: the response to a unit DOF load, K*⁻¹ e_d, is computed once
+per window for each rail DOF a wheel runs over (batched solves, cached), restricted to the
+rail DOFs; S is assembled from these columns with the interpolation weights of the step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .elements.beam import RX, RY, RZ, UY, UZ, interp_elements
+from .irregularity import Irregularity, fade_in
+from .model import TrackBridgeModel
+from .newmark import factorize
+
+RAIL_KEYS = ("z", "vz", "y", "vy", "phi")
+#: the interpolated fields at a contact, in the order of the rows of ``Prediction.S``
+_FIELDS = (("uz", 0), ("uz", 1), ("uy", 0), ("uy", 1), ("rx", 0))
+
+
+@dataclass(frozen=True)
+class Truncation:
+    """Moving-window truncation settings (m); see the module docstring."""
+
+    enabled: bool = False
+    boundary_length: float = 40.0
+    update_length: float = 20.0
+
+    @classmethod
+    def from_sections(cls, sections: Mapping[str, Any]) -> Truncation:
+        t = sections.get("truncation") or {}
+        return cls(bool(t.get("enabled", False)), float(t.get("boundary_length", 40.0)),
+                   float(t.get("update_length", 20.0)))
+
+
+class _Window:
+    """The active DOF set of one window, its matrices, factor and compliance columns."""
+
+    def __init__(self, stepper: TrackBridgeStepper, lo: float, hi: float) -> None:
+        self.lo, self.hi = lo, hi
+        s = stepper
+        x = s.dof_x
+        keep = np.zeros(s.n, dtype=bool)
+        keep[s.model.free] = True
+        if s.truncation.enabled:
+            keep &= np.isnan(x) | ((x >= lo) & (x <= hi))
+        self.dofs = np.flatnonzero(keep)
+        self.pos = np.full(s.n, -1, dtype=np.int64)
+        self.pos[self.dofs] = np.arange(self.dofs.size)
+        d = self.dofs
+        self.M = s.M[d][:, d].tocsr()
+        self.C = s.C[d][:, d].tocsr()
+        self.K = s.K[d][:, d].tocsr()
+        self.factor = factorize(s.K_eff[d][:, d], spd=True)
+        self._static = None
+        # compliance columns, stored on the contact DOFs of the window only
+        rows = self.pos[s.contact_dofs]
+        self.rows = rows[rows >= 0]
+        self.row_of = np.full(self.dofs.size, -1, dtype=np.int64)
+        self.row_of[self.rows] = np.arange(self.rows.size)
+        self.cols: dict[int, int] = {}
+        self.X = np.zeros((self.rows.size, 64))
+        self.n_columns = 0
+
+    def inherit(self, prev: _Window, reach: float, dof_x: np.ndarray) -> int:
+        """Take over the compliance columns of ``prev`` for DOFs farther than ``reach`` (m)
+        from every boundary that moved (there the columns are unchanged to round-off:
+        ``reach`` is where a column has decayed below 1e-16 of its peak). Returns how many
+        columns were kept."""
+        g_new, g_old = self.dofs[self.rows], prev.dofs[prev.rows]
+        _, i_new, i_old = np.intersect1d(g_new, g_old, assume_unique=True,
+                                         return_indices=True)
+        near = []
+        if self.lo != prev.lo:
+            near.append((min(self.lo, prev.lo), max(self.lo, prev.lo)))
+        if self.hi != prev.hi:
+            near.append((min(self.hi, prev.hi), max(self.hi, prev.hi)))
+        keep = []
+        for k_old, j in prev.cols.items():
+            g = prev.dofs[k_old]
+            xg = dof_x[g]
+            k = self.pos[g]
+            if k < 0 or np.isnan(xg):
+                continue
+            if all(xg < a - reach or xg > b + reach for a, b in near):
+                keep.append((k, j))
+        if not keep:
+            return 0
+        self.X = np.zeros((self.rows.size, max(64, 2 * len(keep))))
+        cols_old = np.array([j for _, j in keep])
+        self.X[i_new[:, None], np.arange(len(keep))[None, :]] = prev.X[i_old[:, None],
+                                                                       cols_old[None, :]]
+        self.cols = {k: n for n, (k, _) in enumerate(keep)}
+        self.n_columns = len(keep)
+        return len(keep)
+
+    def static_factor(self):
+        if self._static is None:
+            self._static = factorize(self.K, spd=True)
+        return self._static
+
+    def columns(self, d: np.ndarray) -> np.ndarray:
+        """Column numbers in ``X`` of window DOFs d (any shape); missing ones are solved."""
+        flat = d.ravel()
+        missing = [int(k) for k in np.unique(flat) if int(k) not in self.cols]
+        if missing:
+            B = np.zeros((self.dofs.size, len(missing)))
+            B[missing, np.arange(len(missing))] = 1.0
+            Y = self.factor.solve(B)
+            if Y.ndim == 1:
+                Y = Y[:, None]
+            start, end = self.n_columns, self.n_columns + len(missing)
+            if end > self.X.shape[1]:
+                grown = np.zeros((self.rows.size, max(2 * self.X.shape[1], end)))
+                grown[:, :start] = self.X[:, :start]
+                self.X = grown
+            self.X[:, start:end] = Y[self.rows]
+            for j, k in enumerate(missing):
+                self.cols[k] = start + j
+            self.n_columns = end
+        return np.array([self.cols[int(k)] for k in flat], dtype=np.int64).reshape(d.shape)
+
+
+@dataclass
+class _Contacts:
+    """Interpolation at the nc = 2·nw contacts (ordered wheelset, side): ``rows`` (nc, R)
+    window positions of the element DOFs the outputs read, ``W`` (nc, 5, R) weights of the
+    5 fields (_FIELDS) on them; ``load`` (nc, P) positions of the DOFs the forces load and
+    ``LW`` (nc, 2, P) the weights of Fz and Fy on them."""
+
+    rows: np.ndarray
+    W: np.ndarray
+    load: np.ndarray
+    LW: np.ndarray
+
+    def fields(self, u: np.ndarray) -> np.ndarray:
+        """The 5 fields at every contact, (5, nc), of a window vector u."""
+        return (self.W @ u[self.rows][:, :, None])[:, :, 0].T
+
+    def load_vector(self, F: np.ndarray, n: int) -> np.ndarray:
+        """Window load vector of forces F (nc, 2) [Fz, Fy]."""
+        return np.bincount(np.broadcast_to(self.load[:, None, :], self.LW.shape).ravel(),
+                           (self.LW * F[:, :, None]).ravel(), minlength=n)
+
+
+@dataclass
+class Prediction:
+    """One step's response without contact forces and the compliance to add them.
+
+    ``r0`` (5, nw, 2): rail outputs (RAIL_KEYS order) for zero contact forces; ``S``
+    (5·nw·2, 2·nw·2): d(rail outputs)/d(F) with F ordered as (wheelset, side, [Fz, Fy]) and
+    rows as (key, wheelset, side). ``rail(F)`` evaluates both.
+    """
+
+    t: float
+    x: np.ndarray
+    r0: np.ndarray
+    S: np.ndarray
+    u_free: np.ndarray = field(repr=False)
+    contacts: _Contacts = field(repr=False)
+    window: Any = field(repr=False, default=None)
+
+    def rail_vector(self, F: np.ndarray) -> np.ndarray:
+        """Rail outputs (5, nw, 2) for forces F (nw, 2, 2)."""
+        return self.r0 + (self.S @ np.asarray(F, float).ravel()).reshape(self.r0.shape)
+
+    def rail(self, F: np.ndarray) -> dict[str, np.ndarray]:
+        r = self.rail_vector(F)
+        return {k: r[i] for i, k in enumerate(RAIL_KEYS)}
+
+
+class TrackBridgeStepper:
+    """Newmark-β (constant dt) of the track–bridge model under moving contact forces."""
+
+    def __init__(self, model: TrackBridgeModel, dt: float, n_wheelsets: int, speed: float,
+                 gamma: float = 0.5, beta: float = 0.25,
+                 irregularity: Callable[[np.ndarray], Mapping[str, np.ndarray]] | None = None,
+                 truncation: Truncation | None = None,
+                 output: Mapping[str, Any] | None = None) -> None:
+        if dt <= 0:
+            raise ValueError(f"dt = {dt:g} s: must be > 0")
+        self.model = model
+        self.dt, self.gamma, self.beta = float(dt), float(gamma), float(beta)
+        self.n_wheelsets = int(n_wheelsets)
+        self.speed = float(speed)
+        self.irregularity = irregularity
+        self.truncation = truncation or Truncation()
+        self.n = model.n_dofs
+        self.M, self.C, self.K = model.M.tocsr(), model.C.tocsr(), model.K.tocsr()
+        b, g = self.beta, self.gamma
+        self.c = {"a0": 1 / (b * dt * dt), "a1": g / (b * dt), "a2": 1 / (b * dt),
+                  "a3": 1 / (2 * b) - 1, "a4": g / b - 1, "a5": dt * (g / (2 * b) - 1)}
+        self.K_eff = (self.K + self.c["a0"] * self.M + self.c["a1"] * self.C).tocsr()
+        self.dof_x = model.dof_x()
+        self.contact_dofs = model.contact_dofs()
+        # element-local DOFs (of 12) that contact outputs read and that contact forces load
+        comps = [UY, UZ, RX, RY, RZ]
+        self._row_local = np.array(comps + [6 + c for c in comps])
+        lc = [UY, UZ, RY, RZ] if model.track is not None else [UY, UZ, RX, RY, RZ]
+        self._load_local = np.array(lc + [6 + c for c in lc])
+        self.channels_ = model.default_channels(dict(output or {}))
+        self.W = model.channel_matrix(self.channels_, self.n, np.arange(self.n))
+        self.is_acc = np.array([c.kind == "a" for c in self.channels_])
+        self.u = np.zeros(self.n)
+        self.v = np.zeros(self.n)
+        self.a = np.zeros(self.n)
+        self.step_index = 0
+        self.x = np.zeros(self.n_wheelsets)
+        self.F = np.zeros((self.n_wheelsets, 2, 2))
+        self._windows: dict[tuple[float, float], _Window] = {}
+        self._decay: float | None = None
+        self.window: _Window | None = None
+        self._pending: tuple | None = None
+        self._rail = np.zeros((5, self.n_wheelsets, 2))
+        # rail outputs from the fields (uz, uz', uy, uy', rx) of u_next:
+        # z = uz, vz = a1·uz + v·uz' (+ terms of the old state), y, vy alike, phi = rx
+        L = np.zeros((5, 5))
+        L[0, 0] = L[2, 2] = L[4, 4] = 1.0
+        L[1, 0] = L[3, 2] = self.c["a1"]
+        L[1, 1] = L[3, 3] = self.speed
+        self._L = L
+
+    @classmethod
+    def from_params(cls, sections: Mapping[str, Any], n_wheelsets: int,
+                    irregularity: Irregularity | None = None) -> TrackBridgeStepper:
+        """Build from validated scenario sections ([simulation], [bridge], [piers],
+        [track], [irregularity], [truncation], [output], [train] start_position).
+
+        ``irregularity`` overrides the one generated from [irregularity] (e.g. a profile
+        read from a file by the caller); it is faded in over 20 m from the first wheelset's
+        start position.
+        """
+        sim = sections["simulation"]
+        model = TrackBridgeModel.from_params(dict(sections))
+        start = float((sections.get("train") or {}).get("start_position") or 0.0)
+        irr = irregularity
+        p = sections.get("irregularity") or {}
+        if irr is None and p.get("spectrum", "none") not in ("none", "file"):
+            irr = Irregularity.from_params(dict(p), (model.x_begin - 100.0,
+                                                     model.x_end + 100.0))
+        f = None if irr is None else fade_in(irr.evaluate, start)
+        return cls(model, float(sim["dt"]), n_wheelsets, float(sim["speed"]),
+                   float(sim.get("gamma", 0.5)), float(sim.get("beta", 0.25)), f,
+                   Truncation.from_sections(sections), sections.get("output"))
+
+    # ------------------------------------------------------------------ state
+    @property
+    def time(self) -> float:
+        """Time (s) of the committed state: t_n = n·dt."""
+        return self.step_index * self.dt
+
+    def get_state(self) -> dict[str, Any]:
+        """Complete state (copies); a pending step is dropped."""
+        w = self.window
+        return {"u": self.u.copy(), "v": self.v.copy(), "a": self.a.copy(),
+                "step": self.step_index, "x": self.x.copy(), "F": self.F.copy(),
+                "rail": self._rail.copy(),
+                "window": None if w is None else (w.lo, w.hi)}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        self.u = np.array(state["u"], float)
+        self.v = np.array(state["v"], float)
+        self.a = np.array(state["a"], float)
+        self.step_index = int(state["step"])
+        self.x = np.array(state["x"], float)
+        self.F = np.array(state["F"], float)
+        self._rail = np.array(state["rail"], float)
+        w = state["window"]
+        self.window = None if w is None else self._get_window(float(w[0]), float(w[1]))
+        self._pending = None
+
+    # ------------------------------------------------------------------ window
+    def _get_window(self, lo: float, hi: float) -> _Window:
+        key = (lo, hi)
+        w = self._windows.get(key)
+        if w is None:
+            if len(self._windows) >= 2:          # keep the current and the previous one
+                self._windows.pop(next(iter(self._windows)))
+            w = _Window(self, lo, hi)
+            if self.window is not None and self.truncation.enabled:
+                w.inherit(self.window, self._decay_length(self.window), self.dof_x)
+            self._windows[key] = w
+        return w
+
+    def _decay_length(self, w: _Window) -> float:
+        """Distance (m) beyond which the response to a unit rail load in one step has
+        decayed below 1e-16 of its peak (measured once on a rail DOF of window w, times a
+        safety factor of 1.5); columns are reused across windows beyond it."""
+        if self._decay is None:
+            rails = w.dofs[w.rows]
+            xr = self.dof_x[rails]
+            mid = rails[np.argmin(np.abs(xr - 0.5 * (np.nanmin(xr) + np.nanmax(xr))))]
+            e = np.zeros(w.dofs.size)
+            e[w.pos[mid]] = 1.0
+            col = np.abs(w.factor.solve(e))
+            big = col > 1e-16 * col.max()
+            xd = self.dof_x[w.dofs[big]]
+            self._decay = 1.5 * float(np.nanmax(np.abs(xd - self.dof_x[mid])))
+        return self._decay
+
+    def _window_for(self, x: np.ndarray) -> _Window:
+        """The window for contacts at x: the current one while it covers them with l_b to
+        spare, else a new one (state outside it set to rest)."""
+        tr = self.truncation
+        if not tr.enabled:
+            return self.window or self._get_window(-np.inf, np.inf)
+        w = self.window
+        lb = tr.boundary_length
+        x0, x1 = self.model.x_begin, self.model.x_end
+        need_lo, need_hi = max(float(x.min()) - lb, x0), min(float(x.max()) + lb, x1)
+        if w is not None and need_lo >= w.lo - 1e-9 and need_hi <= w.hi + 1e-9:
+            return w
+        lo = need_lo
+        hi = min(float(x.max()) + lb + tr.update_length, x1)
+        if w is not None:
+            lo = max(lo, w.lo)                  # the window only moves forward
+        return self._get_window(lo, hi)
+
+    def _enter(self, w: _Window) -> None:
+        """Make w current: DOFs outside it are put at rest at zero."""
+        if w is self.window:
+            return
+        out = np.ones(self.n, dtype=bool)
+        out[w.dofs] = False
+        self.u[out] = 0.0
+        self.v[out] = 0.0
+        self.a[out] = 0.0
+        self.window = w
+
+    def active_dofs(self) -> np.ndarray:
+        """Global DOFs integrated in the current window."""
+        return self.window.dofs if self.window is not None else self.model.free
+
+    # ------------------------------------------------------------------ contacts
+    def _contact_tables(self, w: _Window, x: np.ndarray) -> _Contacts:
+        """Interpolation weights of the contacts at x in window positions (see _Contacts)."""
+        nw = self.n_wheelsets
+        base = np.empty(2 * nw, dtype=np.int64)
+        L, xi, dy = np.empty(2 * nw), np.empty(2 * nw), np.empty(2 * nw)
+        inside = np.empty(2 * nw, dtype=bool)
+        for s in range(2):                      # contacts ordered (wheelset, side)
+            b_, L_, xi_, in_, dy_ = self.model.contact_locate(s, x)
+            base[s::2], L[s::2], xi[s::2], inside[s::2], dy[s::2] = b_, L_, xi_, in_, dy_
+        Wf = np.zeros((2 * nw, 5, 12))
+        rows = np.arange(2 * nw)[:, None]
+        for f, (comp, deriv) in enumerate(_FIELDS):
+            idx, val = interp_elements(base, L, xi, comp, dy, 0.0, deriv)
+            Wf[rows, f, idx - base[:, None]] = val      # an element DOF appears once per row
+        Wf[~inside] = 0.0
+        dofs = w.pos[base[:, None] + np.arange(12)[None, :]]          # (nc, 12)
+        used = np.any(Wf != 0.0, axis=1)
+        if np.any(dofs[used] < 0):
+            raise RuntimeError(
+                f"a wheel at x = {x.min():.3f} … {x.max():.3f} m is outside the "
+                f"truncation window [{w.lo:.2f}, {w.hi:.2f}] m")
+        dofs = np.where(dofs < 0, 0, dofs)
+        return _Contacts(dofs[:, self._row_local], Wf[:, :, self._row_local],
+                         dofs[:, self._load_local], Wf[:, [0, 2]][:, :, self._load_local])
+
+    def _irregularity(self, x: np.ndarray) -> np.ndarray:
+        """(4, nw, 2): z, dz/dx, y, dy/dx of the irregularity at the contacts."""
+        out = np.zeros((4, self.n_wheelsets, 2))
+        if self.irregularity is None:
+            return out
+        d = self.irregularity(x)
+        for s, side in enumerate(("left", "right")):
+            for k, key in enumerate((f"z_{side}", f"z_{side}_dx", f"y_{side}",
+                                     f"y_{side}_dx")):
+                if key in d:
+                    out[k, :, s] = d[key]
+        return out
+
+    # ------------------------------------------------------------------ stepping
+    def _check_dt(self, dt: float) -> None:
+        if abs(dt - self.dt) > 1e-12 * self.dt:
+            raise ValueError(f"step dt = {dt:g} s differs from the integrator's "
+                             f"simulation.dt = {self.dt:g} s")
+
+    def _outputs(self, g: np.ndarray, gq: np.ndarray, irr: np.ndarray) -> np.ndarray:
+        """Rail outputs (5, nw, 2) from the fields g (5, nc) of u_next, the fields gq of the
+        velocity part not depending on u_next, and the irregularity (4, nw, 2)."""
+        r = (self._L @ g).reshape(5, self.n_wheelsets, 2)
+        r[0] += irr[0]
+        r[1] += gq[0].reshape(self.n_wheelsets, 2) + self.speed * irr[1]
+        r[2] += irr[2]
+        r[3] += gq[2].reshape(self.n_wheelsets, 2) + self.speed * irr[3]
+        return r
+
+    def predict(self, dt: float, x: np.ndarray) -> Prediction:
+        """The step t → t+dt with contacts at x (nw,) at t+dt: free response (one solve)
+        and the compliance S of the rail outputs to the contact forces."""
+        self._check_dt(dt)
+        x = np.asarray(x, float)
+        w = self._window_for(x)
+        self._enter(w)
+        c = self.c
+        d = w.dofs
+        u, v, a = self.u[d], self.v[d], self.a[d]
+        rhs = w.M @ (c["a0"] * u + c["a2"] * v + c["a3"] * a)
+        if w.C.nnz:
+            rhs += w.C @ (c["a1"] * u + c["a4"] * v + c["a5"] * a)
+        u_free = w.factor.solve(rhs)
+        ct = self._contact_tables(w, x)
+        nc = 2 * self.n_wheelsets
+        # compliance of the fields to F: G K*⁻¹ Bᵀ from the cached columns K*⁻¹ e_d
+        used = np.any(ct.LW != 0.0, axis=1)
+        cols = np.zeros(ct.load.shape, dtype=np.int64)
+        cols[used] = w.columns(ct.load[used])
+        rr = np.maximum(w.row_of[ct.rows], 0)
+        R, P = rr.shape[1], cols.shape[1]
+        T = w.X[rr.reshape(-1)[:, None], cols.reshape(-1)[None, :]]      # (nc·R, nc·P)
+        T = T.reshape(nc * R, nc, P).transpose(1, 0, 2) @ ct.LW.transpose(0, 2, 1)
+        T = T.reshape(nc, nc, R, 2).transpose(1, 2, 0, 3).reshape(nc, R, 2 * nc)
+        Sg = (ct.W @ T).transpose(1, 0, 2).reshape(5, nc * nc * 2)     # (field, c, d, F)
+        S = (self._L @ Sg).reshape(5 * nc, 2 * nc)
+        gq = ct.fields(-c["a1"] * u - c["a4"] * v - c["a5"] * a)
+        r0 = self._outputs(ct.fields(u_free), gq, self._irregularity(x))
+        return Prediction(t=(self.step_index + 1) * self.dt, x=x, r0=r0, S=S,
+                          u_free=u_free, contacts=ct, window=w)
+
+    def finish(self, p: Prediction, F: np.ndarray) -> None:
+        """End-of-step state under contact forces F (nw, 2, 2) [Fz, Fy] (pending until
+        ``commit``): one more solve with the contact loads."""
+        F = np.asarray(F, float).reshape(self.n_wheelsets, 2, 2)
+        w = p.window
+        f = p.contacts.load_vector(F.reshape(-1, 2), w.dofs.size)
+        u1 = p.u_free + w.factor.solve(f) if np.any(f) else p.u_free.copy()
+        c = self.c
+        d = w.dofs
+        a1 = c["a0"] * (u1 - self.u[d]) - c["a2"] * self.v[d] - c["a3"] * self.a[d]
+        v1 = self.v[d] + self.dt * ((1 - self.gamma) * self.a[d] + self.gamma * a1)
+        self._pending = (w, u1, v1, a1, p.x.copy(), F.copy(), p.rail_vector(F))
+
+    def trial_step(self, dt: float, x: np.ndarray, Fz: np.ndarray, Fy: np.ndarray
+                   ) -> dict[str, np.ndarray]:
+        """Step t → t+dt under end-of-step contact forces at x; rail outputs at t+dt
+        (not committed)."""
+        p = self.predict(dt, x)
+        F = np.stack([np.asarray(Fz, float), np.asarray(Fy, float)], axis=-1)
+        self.finish(p, F)
+        return p.rail(F)
+
+    def commit(self) -> None:
+        """Accept the pending step."""
+        if self._pending is None:
+            raise RuntimeError("commit() without a preceding trial_step()/finish()")
+        w, u1, v1, a1, x, F, rail = self._pending
+        d = w.dofs
+        self.u[d], self.v[d], self.a[d] = u1, v1, a1
+        self.x, self.F, self._rail = x, F, rail
+        self.step_index += 1
+        self._pending = None
+
+    # ------------------------------------------------------------------ statics
+    def initialize(self, x: np.ndarray, Fz: np.ndarray, Fy: np.ndarray
+                   ) -> dict[str, np.ndarray]:
+        """Static equilibrium at t = 0 under forces (nw, 2) at contacts x (nw,), moving
+        with the train: u0 static, v0 the quasi-static velocity (central difference of the
+        static solutions with the forces shifted by ∓v·dt), a0 from the equation of motion.
+        Returns the rail outputs at x."""
+        x = np.asarray(x, float)
+        F = np.stack([np.asarray(Fz, float), np.asarray(Fy, float)], axis=-1)
+        self.window = None
+        w = self._window_for(x)
+        self._enter(w)
+        self.u[:] = 0.0
+        self.v[:] = 0.0
+        self.a[:] = 0.0
+        self.step_index = 0
+        d = w.dofs
+        Ks = w.static_factor()
+
+        def static(xx: np.ndarray) -> np.ndarray:
+            f = self._contact_tables(w, xx).load_vector(F.reshape(-1, 2), d.size)
+            return Ks.solve(f)
+
+        u0 = static(x)
+        h = self.speed * self.dt
+        v0 = (static(x + h) - static(x - h)) / (2 * self.dt)
+        r = -(w.C @ v0) if w.C.nnz else np.zeros(d.size)
+        a0 = factorize(w.M, spd=True).solve(r) if np.any(r) else np.zeros(d.size)
+        self.u[d], self.v[d], self.a[d] = u0, v0, a0
+        self.x, self.F = x.copy(), F
+        ct = self._contact_tables(w, x)
+        gu, gv = ct.fields(u0), ct.fields(v0)
+        r = gu.reshape(5, self.n_wheelsets, 2).copy()
+        irr = self._irregularity(x)
+        g = lambda k: k.reshape(self.n_wheelsets, 2)  # noqa: E731
+        r[0] = g(gu[0]) + irr[0]
+        r[1] = g(gv[0]) + self.speed * (g(gu[1]) + irr[1])
+        r[2] = g(gu[2]) + irr[2]
+        r[3] = g(gv[2]) + self.speed * (g(gu[3]) + irr[3])
+        self._rail = r
+        self._pending = None
+        return self.rail_outputs()
+
+    def static_solution(self, x: np.ndarray, Fz: np.ndarray, Fy: np.ndarray) -> np.ndarray:
+        """Static displacement (full DOF vector) under the forces at x, on the window."""
+        x = np.asarray(x, float)
+        F = np.stack([np.asarray(Fz, float), np.asarray(Fy, float)], axis=-1)
+        w = self._window_for(x)
+        f = self._contact_tables(w, x).load_vector(F.reshape(-1, 2), w.dofs.size)
+        u = np.zeros(self.n)
+        u[w.dofs] = w.static_factor().solve(f)
+        return u
+
+    # ------------------------------------------------------------------ outputs
+    def rail_outputs(self) -> dict[str, np.ndarray]:
+        """Rail outputs (RAIL_KEYS, arrays (nw, 2)) at the committed state."""
+        return {k: self._rail[i].copy() for i, k in enumerate(RAIL_KEYS)}
+
+    def channels(self) -> list[tuple[str, str, str]]:
+        """(name, unit, description) of every monitor."""
+        return [(c.name, c.unit, c.description) for c in self.channels_]
+
+    def monitor_vector(self) -> np.ndarray:
+        """Monitor values at the committed state, in ``channels()`` order."""
+        return np.where(self.is_acc, self.W @ self.a, self.W @ self.u)
+
+    def monitors(self) -> dict[str, float]:
+        return dict(zip([c.name for c in self.channels_], self.monitor_vector().tolist()))
+
+    def energy(self) -> dict[str, float]:
+        """Kinetic ½vᵀMv and strain ½uᵀKu energy (J) of the committed state."""
+        return {"kinetic": 0.5 * float(self.v @ (self.M @ self.v)),
+                "strain": 0.5 * float(self.u @ (self.K @ self.u))}
