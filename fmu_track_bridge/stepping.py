@@ -43,13 +43,14 @@ rail DOFs; S is assembled from these columns with the interpolation weights of t
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .elements.beam import RX, RY, RZ, UY, UZ, interp_elements
+from .elements.beam import _FLIP, _V_LOCAL, _W_LOCAL, RX, RY, RZ, UY, UZ, hermite
 from .irregularity import Irregularity, fade_in
 from .model import TrackBridgeModel
 from .newmark import factorize
@@ -92,8 +93,15 @@ class _Window:
         self.M = s.M[d][:, d].tocsr()
         self.C = s.C[d][:, d].tocsr()
         self.K = s.K[d][:, d].tocsr()
+        t0 = time.perf_counter()
         self.factor = factorize(s.K_eff[d][:, d], spd=True)
+        #: counters (shared with the stepper's window_log): steps committed in this window,
+        #: solves made by those steps, column solves, factorization time
+        self.stats = {"lo": lo, "hi": hi, "dofs": int(self.dofs.size),
+                      "factor_time_s": time.perf_counter() - t0, "steps": 0,
+                      "step_solves": 0, "column_solves": 0, "columns_kept": 0}
         self._static = None
+        self.W = None             # monitor matrix on the window's DOFs (built when needed)
         # compliance columns, stored on the contact DOFs of the window only
         rows = self.pos[s.contact_dofs]
         self.rows = rows[rows >= 0]
@@ -101,6 +109,7 @@ class _Window:
         self.row_of[self.rows] = np.arange(self.rows.size)
         self.cols: dict[int, int] = {}
         self.X = np.zeros((self.rows.size, 64))
+        self.col_of = np.full(self.dofs.size, -1, dtype=np.int64)
         self.n_columns = 0
 
     def inherit(self, prev: _Window, reach: float, dof_x: np.ndarray) -> int:
@@ -132,6 +141,8 @@ class _Window:
         self.X[i_new[:, None], np.arange(len(keep))[None, :]] = prev.X[i_old[:, None],
                                                                        cols_old[None, :]]
         self.cols = {k: n for n, (k, _) in enumerate(keep)}
+        self.col_of[:] = -1
+        self.col_of[[k for k, _ in keep]] = np.arange(len(keep))
         self.n_columns = len(keep)
         return len(keep)
 
@@ -143,7 +154,7 @@ class _Window:
     def columns(self, d: np.ndarray) -> np.ndarray:
         """Column numbers in ``X`` of window DOFs d (any shape); missing ones are solved."""
         flat = d.ravel()
-        missing = [int(k) for k in np.unique(flat) if int(k) not in self.cols]
+        missing = np.unique(flat[self.col_of[flat] < 0]).tolist()
         if missing:
             B = np.zeros((self.dofs.size, len(missing)))
             B[missing, np.arange(len(missing))] = 1.0
@@ -158,8 +169,10 @@ class _Window:
             self.X[:, start:end] = Y[self.rows]
             for j, k in enumerate(missing):
                 self.cols[k] = start + j
+            self.col_of[missing] = np.arange(start, end)
             self.n_columns = end
-        return np.array([self.cols[int(k)] for k in flat], dtype=np.int64).reshape(d.shape)
+            self.stats["column_solves"] += len(missing)
+        return self.col_of[flat].reshape(d.shape)
 
 
 @dataclass
@@ -242,14 +255,15 @@ class TrackBridgeStepper:
         self.channels_ = model.default_channels(dict(output or {}))
         self.W = model.channel_matrix(self.channels_, self.n, np.arange(self.n))
         self.is_acc = np.array([c.kind == "a" for c in self.channels_])
-        self.u = np.zeros(self.n)
-        self.v = np.zeros(self.n)
-        self.a = np.zeros(self.n)
+        # the state lives on the current window's DOFs (all DOFs outside are at rest at 0)
+        self._uw = self._vw = self._aw = np.zeros(0)
         self.step_index = 0
         self.x = np.zeros(self.n_wheelsets)
         self.F = np.zeros((self.n_wheelsets, 2, 2))
         self._windows: dict[tuple[float, float], _Window] = {}
         self._decay: float | None = None
+        #: the counters of every window built (see _Window.stats)
+        self.window_log: list[dict[str, Any]] = []
         self.window: _Window | None = None
         self._pending: tuple | None = None
         self._rail = np.zeros((5, self.n_wheelsets, 2))
@@ -293,22 +307,44 @@ class TrackBridgeStepper:
     def get_state(self) -> dict[str, Any]:
         """Complete state (copies); a pending step is dropped."""
         w = self.window
-        return {"u": self.u.copy(), "v": self.v.copy(), "a": self.a.copy(),
+        return {"u": self.u, "v": self.v, "a": self.a,
                 "step": self.step_index, "x": self.x.copy(), "F": self.F.copy(),
                 "rail": self._rail.copy(),
                 "window": None if w is None else (w.lo, w.hi)}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
-        self.u = np.array(state["u"], float)
-        self.v = np.array(state["v"], float)
-        self.a = np.array(state["a"], float)
         self.step_index = int(state["step"])
         self.x = np.array(state["x"], float)
         self.F = np.array(state["F"], float)
         self._rail = np.array(state["rail"], float)
         w = state["window"]
         self.window = None if w is None else self._get_window(float(w[0]), float(w[1]))
+        d = self.window.dofs if self.window is not None else np.zeros(0, dtype=np.int64)
+        self._uw = np.array(state["u"], float)[d]
+        self._vw = np.array(state["v"], float)[d]
+        self._aw = np.array(state["a"], float)[d]
         self._pending = None
+
+    def _full(self, w_vec: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.n)
+        if self.window is not None:
+            out[self.window.dofs] = w_vec
+        return out
+
+    @property
+    def u(self) -> np.ndarray:
+        """Displacements (m, rad) of all DOFs at the committed state (a new array)."""
+        return self._full(self._uw)
+
+    @property
+    def v(self) -> np.ndarray:
+        """Velocities of all DOFs at the committed state (a new array)."""
+        return self._full(self._vw)
+
+    @property
+    def a(self) -> np.ndarray:
+        """Accelerations of all DOFs at the committed state (a new array)."""
+        return self._full(self._aw)
 
     # ------------------------------------------------------------------ window
     def _get_window(self, lo: float, hi: float) -> _Window:
@@ -319,8 +355,10 @@ class TrackBridgeStepper:
                 self._windows.pop(next(iter(self._windows)))
             w = _Window(self, lo, hi)
             if self.window is not None and self.truncation.enabled:
-                w.inherit(self.window, self._decay_length(self.window), self.dof_x)
+                w.stats["columns_kept"] = w.inherit(self.window,
+                                                    self._decay_length(self.window), self.dof_x)
             self._windows[key] = w
+            self.window_log.append(w.stats)
         return w
 
     def _decay_length(self, w: _Window) -> float:
@@ -361,12 +399,9 @@ class TrackBridgeStepper:
         """Make w current: DOFs outside it are put at rest at zero."""
         if w is self.window:
             return
-        out = np.ones(self.n, dtype=bool)
-        out[w.dofs] = False
-        self.u[out] = 0.0
-        self.v[out] = 0.0
-        self.a[out] = 0.0
+        u, v, a = self.u, self.v, self.a
         self.window = w
+        self._uw, self._vw, self._aw = u[w.dofs], v[w.dofs], a[w.dofs]
 
     def active_dofs(self) -> np.ndarray:
         """Global DOFs integrated in the current window."""
@@ -382,12 +417,17 @@ class TrackBridgeStepper:
         for s in range(2):                      # contacts ordered (wheelset, side)
             b_, L_, xi_, in_, dy_ = self.model.contact_locate(s, x)
             base[s::2], L[s::2], xi[s::2], inside[s::2], dy[s::2] = b_, L_, xi_, in_, dy_
+        # the fields of interp_elements (uz, uz', uy, uy', rx), filled in one pass
         Wf = np.zeros((2 * nw, 5, 12))
-        rows = np.arange(2 * nw)[:, None]
-        for f, (comp, deriv) in enumerate(_FIELDS):
-            idx, val = interp_elements(base, L, xi, comp, dy, 0.0, deriv)
-            Wf[rows, f, idx - base[:, None]] = val      # an element DOF appears once per row
-        Wf[~inside] = 0.0
+        h0, h1 = hermite(xi, L, 0), hermite(xi, L, 1)
+        Wf[:, 0, _W_LOCAL] = h0 * _FLIP
+        Wf[:, 1, _W_LOCAL] = h1 * _FLIP
+        Wf[:, 2, _V_LOCAL] = h0
+        Wf[:, 3, _V_LOCAL] = h1
+        Wf[:, 4, RX], Wf[:, 4, 6 + RX] = 1.0 - xi, xi
+        if np.any(dy):                          # running line off the axis: uz += rx·dy
+            Wf[:, 0, RX], Wf[:, 0, 6 + RX] = (1.0 - xi) * dy, xi * dy
+            Wf[:, 1, RX], Wf[:, 1, 6 + RX] = -dy / L, dy / L
         dofs = w.pos[base[:, None] + np.arange(12)[None, :]]          # (nc, 12)
         used = np.any(Wf != 0.0, axis=1)
         if np.any(dofs[used] < 0):
@@ -435,12 +475,12 @@ class TrackBridgeStepper:
         w = self._window_for(x)
         self._enter(w)
         c = self.c
-        d = w.dofs
-        u, v, a = self.u[d], self.v[d], self.a[d]
+        u, v, a = self._uw, self._vw, self._aw
         rhs = w.M @ (c["a0"] * u + c["a2"] * v + c["a3"] * a)
         if w.C.nnz:
             rhs += w.C @ (c["a1"] * u + c["a4"] * v + c["a5"] * a)
         u_free = w.factor.solve(rhs)
+        w.stats["step_solves"] += 1
         ct = self._contact_tables(w, x)
         nc = 2 * self.n_wheelsets
         # compliance of the fields to F: G K*⁻¹ Bᵀ from the cached columns K*⁻¹ e_d
@@ -465,11 +505,15 @@ class TrackBridgeStepper:
         F = np.asarray(F, float).reshape(self.n_wheelsets, 2, 2)
         w = p.window
         f = p.contacts.load_vector(F.reshape(-1, 2), w.dofs.size)
-        u1 = p.u_free + w.factor.solve(f) if np.any(f) else p.u_free.copy()
+        if np.any(f):
+            u1 = p.u_free + w.factor.solve(f)
+            w.stats["step_solves"] += 1
+        else:
+            u1 = p.u_free.copy()
         c = self.c
-        d = w.dofs
-        a1 = c["a0"] * (u1 - self.u[d]) - c["a2"] * self.v[d] - c["a3"] * self.a[d]
-        v1 = self.v[d] + self.dt * ((1 - self.gamma) * self.a[d] + self.gamma * a1)
+        u, v, a = self._uw, self._vw, self._aw
+        a1 = c["a0"] * (u1 - u) - c["a2"] * v - c["a3"] * a
+        v1 = v + self.dt * ((1 - self.gamma) * a + self.gamma * a1)
         self._pending = (w, u1, v1, a1, p.x.copy(), F.copy(), p.rail_vector(F))
 
     def trial_step(self, dt: float, x: np.ndarray, Fz: np.ndarray, Fy: np.ndarray
@@ -486,8 +530,8 @@ class TrackBridgeStepper:
         if self._pending is None:
             raise RuntimeError("commit() without a preceding trial_step()/finish()")
         w, u1, v1, a1, x, F, rail = self._pending
-        d = w.dofs
-        self.u[d], self.v[d], self.a[d] = u1, v1, a1
+        w.stats["steps"] += 1
+        self._uw, self._vw, self._aw = u1, v1, a1
         self.x, self.F, self._rail = x, F, rail
         self.step_index += 1
         self._pending = None
@@ -504,9 +548,6 @@ class TrackBridgeStepper:
         self.window = None
         w = self._window_for(x)
         self._enter(w)
-        self.u[:] = 0.0
-        self.v[:] = 0.0
-        self.a[:] = 0.0
         self.step_index = 0
         d = w.dofs
         Ks = w.static_factor()
@@ -520,7 +561,7 @@ class TrackBridgeStepper:
         v0 = (static(x + h) - static(x - h)) / (2 * self.dt)
         r = -(w.C @ v0) if w.C.nnz else np.zeros(d.size)
         a0 = factorize(w.M, spd=True).solve(r) if np.any(r) else np.zeros(d.size)
-        self.u[d], self.v[d], self.a[d] = u0, v0, a0
+        self._uw, self._vw, self._aw = u0, v0, a0
         self.x, self.F = x.copy(), F
         ct = self._contact_tables(w, x)
         gu, gv = ct.fields(u0), ct.fields(v0)
@@ -556,12 +597,17 @@ class TrackBridgeStepper:
 
     def monitor_vector(self) -> np.ndarray:
         """Monitor values at the committed state, in ``channels()`` order."""
-        return np.where(self.is_acc, self.W @ self.a, self.W @ self.u)
+        w = self.window
+        if w is None:
+            return np.zeros(len(self.channels_))
+        if w.W is None:
+            w.W = self.W[:, w.dofs].tocsr()
+        return np.where(self.is_acc, w.W @ self._aw, w.W @ self._uw)
 
     def monitors(self) -> dict[str, float]:
         return dict(zip([c.name for c in self.channels_], self.monitor_vector().tolist()))
 
     def energy(self) -> dict[str, float]:
         """Kinetic ½vᵀMv and strain ½uᵀKu energy (J) of the committed state."""
-        return {"kinetic": 0.5 * float(self.v @ (self.M @ self.v)),
-                "strain": 0.5 * float(self.u @ (self.K @ self.u))}
+        u, v = self.u, self.v
+        return {"kinetic": 0.5 * float(v @ (self.M @ v)), "strain": 0.5 * float(u @ (self.K @ u))}

@@ -146,7 +146,7 @@ KEYS: dict[str, list[Key]] = {
             "re-extractions of the window", lo=0.0, lo_open=True, hi=1000.0),
     ],
     "solver": [
-        Key("tolerance", "float", 1.0e-9, "-", "Newton tolerance on the contact forces, "
+        Key("tolerance", "float", 1.0e-7, "-", "Newton tolerance on the contact forces, "
             "relative to the static wheel load", lo=0.0, lo_open=True, hi=1.0e-2),
         Key("max_iterations", "int", 20, "-", "Newton iterations allowed per step", lo=1,
             hi=1000),

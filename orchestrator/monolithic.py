@@ -50,7 +50,7 @@ class StepStats:
 class MonolithicSolver:
     """A vehicle model (``fmu_vehicle``) coupled to a :class:`TrackBridgeStepper`."""
 
-    def __init__(self, vehicle, track: TrackBridgeStepper, tolerance: float = 1e-9,
+    def __init__(self, vehicle, track: TrackBridgeStepper, tolerance: float = 1e-7,
                  max_iterations: int = 20) -> None:
         self.vehicle, self.track = vehicle, track
         self.nw = int(vehicle.n_wheelsets)
@@ -75,7 +75,7 @@ class MonolithicSolver:
             irr = load_irregularity(sc, (-1e9, 1e9), scenario_path)
         track = TrackBridgeStepper.from_params(sc, vehicle.n_wheelsets, irregularity=irr)
         s = sc.get("solver") or {}
-        return cls(vehicle, track, float(s.get("tolerance", 1e-9)),
+        return cls(vehicle, track, float(s.get("tolerance", 1e-7)),
                    int(s.get("max_iterations", 20)))
 
     # ---------------------------------------------------------------- statics

@@ -1,0 +1,148 @@
+"""The paper's case run monolithically, with and without matrix truncation (paper §2.4).
+
+Prints, from one run of this script:
+
+* wall time of the truncated run (set-up + time loop) and of the untruncated run, and their
+  ratio (the paper: 321 s vs 1680 s on an i7-10700K);
+* the linear-algebra floor: a bare loop of the same number of factor solves and mat-vecs on
+  the same window matrices as the truncated run (its factorizations and column solves
+  included), and the ratio of the truncated run's time loop to it;
+* with ``--spans10``: the same truncated run on 10 spans, per-step time against 3 spans
+  (cost should grow with the train, not the bridge).
+
+Usage: ``python benchmarks/paper_case.py [--duration S] [--skip-full] [--spans10]``
+(``--duration`` shortens every run to S seconds of simulated time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fmu_track_bridge.stepping import _Window  # noqa: E402
+from orchestrator.monolithic import (  # noqa: E402
+    MonolithicSolver,
+    check_track_length,
+    monolithic_duration,
+)
+from orchestrator.run import step_count  # noqa: E402
+from orchestrator.scenario import load  # noqa: E402
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+
+
+def timed_run(overrides: list[str]) -> dict:
+    """Set up and run the monolithic solver on the paper scenario; timing and counters."""
+    t0 = time.perf_counter()
+    sc = load(SCENARIO, overrides)
+    solver = MonolithicSolver.from_params(sc, str(SCENARIO))
+    duration = monolithic_duration(sc, solver)
+    check_track_length(sc, solver, duration)
+    n_steps = step_count(duration, solver.dt)
+    solver.initialize()
+    setup = time.perf_counter() - t0
+    tb = solver.track
+    names = [c[0] for c in tb.channels()]
+    peak = np.zeros(len(names))
+    f_max = 0.0
+    t1 = time.perf_counter()
+    for _ in range(n_steps):
+        solver.step()
+        peak = np.maximum(peak, np.abs(tb.monitor_vector()))
+        f_max = max(f_max, float(tb.F[..., 0].max()))
+    loop = time.perf_counter() - t1
+    return {"solver": solver, "setup": setup, "loop": loop, "steps": n_steps,
+            "wall": setup + loop, "windows": tb.window_log,
+            "iterations": float(np.mean(solver.stats.iterations)),
+            "vehicle_calls": solver.stats.vehicle_calls, "dofs": tb.n,
+            "peak": {**dict(zip(names, peak.tolist())), "wheel_Fz": f_max}}
+
+
+def floor_loop(solver: MonolithicSolver, windows: list[dict]) -> tuple[float, float]:
+    """(time of the bare loop, of which factorizations): per window, factor its Newmark
+    matrix, solve its columns in one block, then per step 2 mat-vecs and its solves."""
+    tb = solver.track
+    rng = np.random.default_rng(0)
+    total = factor = 0.0
+    for st in windows:
+        t0 = time.perf_counter()
+        w = _Window(tb, st["lo"], st["hi"])
+        tf = time.perf_counter() - t0
+        n = w.dofs.size
+        x, y = rng.random(n), rng.random(n)
+        t1 = time.perf_counter()
+        if st["column_solves"]:
+            B = np.zeros((n, st["column_solves"]))
+            B[rng.integers(0, n, st["column_solves"]), np.arange(st["column_solves"])] = 1.0
+            w.factor.solve(B)
+        per_step = st["step_solves"] / max(st["steps"], 1)
+        n_solves = 0
+        for k in range(st["steps"]):
+            r = w.M @ x + w.C @ y
+            n_target = round((k + 1) * per_step)
+            while n_solves < n_target:
+                r = w.factor.solve(r)
+                n_solves += 1
+        total += tf + time.perf_counter() - t1
+        factor += tf
+    return total, factor
+
+
+def report(name: str, r: dict) -> None:
+    print(f"{name}: {r['steps']} steps, {r['dofs']} DOFs, set-up {r['setup']:.2f} s, "
+          f"loop {r['loop']:.2f} s ({1e3 * r['loop'] / r['steps']:.3f} ms/step), "
+          f"total {r['wall']:.2f} s; Newton iterations/step {r['iterations']:.2f}, "
+          f"vehicle calls {r['vehicle_calls']}")
+    for st in r["windows"]:
+        print(f"   window [{st['lo']:7.2f}, {st['hi']:7.2f}] m: {st['dofs']:6d} DOFs, "
+              f"{st['steps']:5d} steps, {st['step_solves']:5d} step solves, "
+              f"{st['column_solves']:4d} column solves ({st['columns_kept']} kept), "
+              f"factor {1e3 * st['factor_time_s']:.0f} ms")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=None,
+                    help="simulated time of every run (default: the whole passage)")
+    ap.add_argument("--skip-full", action="store_true", help="skip the untruncated run")
+    ap.add_argument("--spans10", action="store_true", help="also run 10 spans")
+    args = ap.parse_args()
+    common = ["output.rail_x=[149.0]"]            # rail at the middle of span 2
+    if args.duration is not None:
+        common.append(f"simulation.duration={args.duration}")
+    with tempfile.TemporaryDirectory():
+        tr = timed_run(common + ["truncation.enabled=true"])
+        report("truncated", tr)
+        floor, factor = floor_loop(tr["solver"], tr["windows"])
+        loop_total = tr["loop"] + sum(w["factor_time_s"] for w in tr["windows"][1:])
+        print(f"linear-algebra floor (same windows, factorizations, column and step "
+              f"solves, 2 mat-vecs per step): {floor:.2f} s (factorizations {factor:.2f} s); "
+              f"truncated loop / floor = {loop_total / floor:.2f}")
+        if not args.skip_full:
+            full = timed_run(common + ["truncation.enabled=false"])
+            report("untruncated", full)
+            print(f"wall time without / with truncation: {full['wall']:.2f} / "
+                  f"{tr['wall']:.2f} s = {full['wall'] / tr['wall']:.2f}")
+            for k in ("rail.left.x=149.0.uz", "bridge.span2.mid.uz", "bridge.span2.mid.az",
+                      "wheel_Fz"):
+                a, b = tr["peak"][k], full["peak"][k]
+                print(f"   peak {k}: truncated {a:.6g}, untruncated {b:.6g}, "
+                      f"difference {100 * (a - b) / b:+.3f} %")
+        if args.spans10:
+            ten = timed_run(common + ["truncation.enabled=true", "bridge.n_spans=10"])
+            report("truncated, 10 spans", ten)
+            a = tr["loop"] / tr["steps"]
+            b = ten["loop"] / ten["steps"]
+            print(f"per-step time 10 spans / 3 spans: {1e3 * b:.3f} / {1e3 * a:.3f} ms = "
+                  f"{b / a:.2f}")
+
+
+if __name__ == "__main__":
+    main()
