@@ -29,12 +29,16 @@ the moving contact (m/s: ∂u/∂t + v·∂u/∂x, irregularity slope included),
 roll rx (rad, about +x).
 
 Truncation: with ``truncation.enabled`` only the DOFs whose node x lies in the window
-[lo, hi] (and the pier DOFs, which have no x) are integrated; the others are held at rest
-at zero, the unloaded equilibrium (the train's static deflection is inside the window). The
+[lo, hi] (and the pier DOFs, which have no x) are integrated; the others are held at rest:
+ahead of the train at their initial state (zero, the unloaded equilibrium: the train's
+static deflection is inside the window), behind it at the displacement they had when they
+left the window (with a constant holding load −K_io·u_o on the window; setting them to zero
+instead jolts the structure at every re-extraction — 95 m/s² on a girder in the paper case).
+The
 window is [x_rear − l_b, x_front + l_b + update_length] when (re)extracted, and it is
 re-extracted before a step whose wheels would come closer than l_b to its front end; then
-the Newmark matrix of the window is factored (sparse Cholesky) once. DOFs that leave the
-window are set to rest at zero, DOFs that enter it start at rest at zero.
+the Newmark matrix of the window is factored (sparse Cholesky) once. DOFs that enter the
+window start at rest at their held displacement.
 
 Track compliance at the contacts: the response to a unit DOF load, K*⁻¹ e_d, is computed once
 per window for each rail DOF a wheel runs over (batched solves, cached), restricted to the
@@ -43,6 +47,8 @@ rail DOFs; S is assembled from these columns with the interpolation weights of t
 
 from __future__ import annotations
 
+import itertools
+import os
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -56,6 +62,13 @@ from .model import TrackBridgeModel
 from .newmark import factorize
 
 RAIL_KEYS = ("z", "vz", "y", "vy", "phi")
+_SALT = os.urandom(6).hex()
+_COUNTER = itertools.count()
+
+
+def _new_version() -> str:
+    """A token naming one committed state (unique across instances and processes)."""
+    return f"{_SALT}-{next(_COUNTER)}"
 #: the interpolated fields at a contact, in the order of the rows of ``Prediction.S``
 _FIELDS = (("uz", 0), ("uz", 1), ("uy", 0), ("uy", 1), ("rx", 0))
 
@@ -102,6 +115,7 @@ class _Window:
                       "step_solves": 0, "column_solves": 0, "columns_kept": 0}
         self._static = None
         self.W = None             # monitor matrix on the window's DOFs (built when needed)
+        self.K_rows = None        # K rows of the window's DOFs (for the holding load)
         # compliance columns, stored on the contact DOFs of the window only
         rows = self.pos[s.contact_dofs]
         self.rows = rows[rows >= 0]
@@ -255,8 +269,12 @@ class TrackBridgeStepper:
         self.channels_ = model.default_channels(dict(output or {}))
         self.W = model.channel_matrix(self.channels_, self.n, np.arange(self.n))
         self.is_acc = np.array([c.kind == "a" for c in self.channels_])
-        # the state lives on the current window's DOFs (all DOFs outside are at rest at 0)
+        # the state lives on the current window's DOFs; DOFs outside are held at rest at
+        # the displacement _u_held (0 until a DOF has been in a window, then its last value)
         self._uw = self._vw = self._aw = np.zeros(0)
+        self._u_held = np.zeros(self.n)
+        self._f_hold = np.zeros(0)
+        self._mon_hold = np.zeros(self.W.shape[0])
         self.step_index = 0
         self.x = np.zeros(self.n_wheelsets)
         self.F = np.zeros((self.n_wheelsets, 2, 2))
@@ -266,6 +284,13 @@ class TrackBridgeStepper:
         self.window_log: list[dict[str, Any]] = []
         self.window: _Window | None = None
         self._pending: tuple | None = None
+        # A committed step is applied lazily (its solve happens when the state is next
+        # needed), and the last prediction is cached by state version and contact x: an
+        # iterative co-simulation that rolls back and repeats a step pays one solve per
+        # step, not two per iteration.
+        self._lazy: tuple | None = None
+        self._version = _new_version()
+        self._pred_cache: tuple | None = None
         self._rail = np.zeros((5, self.n_wheelsets, 2))
         # rail outputs from the fields (uz, uz', uy, uy', rx) of u_next:
         # z = uz, vz = a1·uz + v·uz' (+ terms of the old state), y, vy alike, phi = rx
@@ -305,14 +330,17 @@ class TrackBridgeStepper:
         return self.step_index * self.dt
 
     def get_state(self) -> dict[str, Any]:
-        """Complete state (copies); a pending step is dropped."""
+        """Complete state (copies); a pending (uncommitted) step is not part of it."""
+        self._materialize()
         w = self.window
         return {"u": self.u, "v": self.v, "a": self.a,
                 "step": self.step_index, "x": self.x.copy(), "F": self.F.copy(),
-                "rail": self._rail.copy(),
-                "window": None if w is None else (w.lo, w.hi)}
+                "rail": self._rail.copy(), "held": self._u_held.copy(),
+                "window": None if w is None else (w.lo, w.hi), "version": self._version}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
+        self._lazy = None
+        self._version = str(state.get("version") or _new_version())
         self.step_index = int(state["step"])
         self.x = np.array(state["x"], float)
         self.F = np.array(state["F"], float)
@@ -320,13 +348,37 @@ class TrackBridgeStepper:
         w = state["window"]
         self.window = None if w is None else self._get_window(float(w[0]), float(w[1]))
         d = self.window.dofs if self.window is not None else np.zeros(0, dtype=np.int64)
+        self._u_held = np.array(state["held"], float)
+        self._f_hold = self._holding_load(self.window) if self.window is not None else None
         self._uw = np.array(state["u"], float)[d]
         self._vw = np.array(state["v"], float)[d]
         self._aw = np.array(state["a"], float)[d]
         self._pending = None
 
-    def _full(self, w_vec: np.ndarray) -> np.ndarray:
-        out = np.zeros(self.n)
+    def _materialize(self) -> None:
+        """Apply a lazily committed step: one solve with its contact loads."""
+        if self._lazy is None:
+            return
+        p, F = self._lazy
+        self._lazy = None
+        w = p.window
+        f = p.contacts.load_vector(F.reshape(-1, 2), w.dofs.size)
+        if np.any(f):
+            u1 = p.u_free + w.factor.solve(f)
+            w.stats["step_solves"] += 1
+        else:
+            u1 = p.u_free.copy()
+        c = self.c
+        u, v, a = self._uw, self._vw, self._aw
+        a1 = c["a0"] * (u1 - u) - c["a2"] * v - c["a3"] * a
+        v1 = v + self.dt * ((1 - self.gamma) * a + self.gamma * a1)
+        self._uw, self._vw, self._aw = u1, v1, a1
+
+    def _full(self, k: int) -> np.ndarray:
+        """Full-length u (k = 0), v (1) or a (2) of the committed state."""
+        self._materialize()
+        w_vec = (self._uw, self._vw, self._aw)[k]
+        out = self._u_held.copy() if k == 0 else np.zeros(self.n)
         if self.window is not None:
             out[self.window.dofs] = w_vec
         return out
@@ -334,17 +386,17 @@ class TrackBridgeStepper:
     @property
     def u(self) -> np.ndarray:
         """Displacements (m, rad) of all DOFs at the committed state (a new array)."""
-        return self._full(self._uw)
+        return self._full(0)
 
     @property
     def v(self) -> np.ndarray:
         """Velocities of all DOFs at the committed state (a new array)."""
-        return self._full(self._vw)
+        return self._full(1)
 
     @property
     def a(self) -> np.ndarray:
         """Accelerations of all DOFs at the committed state (a new array)."""
-        return self._full(self._aw)
+        return self._full(2)
 
     # ------------------------------------------------------------------ window
     def _get_window(self, lo: float, hi: float) -> _Window:
@@ -379,7 +431,7 @@ class TrackBridgeStepper:
 
     def _window_for(self, x: np.ndarray) -> _Window:
         """The window for contacts at x: the current one while it covers them with l_b to
-        spare, else a new one (state outside it set to rest)."""
+        spare, else a new one."""
         tr = self.truncation
         if not tr.enabled:
             return self.window or self._get_window(-np.inf, np.inf)
@@ -396,12 +448,26 @@ class TrackBridgeStepper:
         return self._get_window(lo, hi)
 
     def _enter(self, w: _Window) -> None:
-        """Make w current: DOFs outside it are put at rest at zero."""
+        """Make w current: DOFs outside it are held at rest at their displacement."""
         if w is self.window:
             return
         u, v, a = self.u, self.v, self.a
         self.window = w
+        self._u_held = u
         self._uw, self._vw, self._aw = u[w.dofs], v[w.dofs], a[w.dofs]
+        self._f_hold = self._holding_load(w)
+
+    def _holding_load(self, w: _Window) -> np.ndarray | None:
+        """−K_io·u_o on the window's DOFs from the held displacements outside it (None when
+        they are all zero)."""
+        out = self._u_held.copy()
+        out[w.dofs] = 0.0
+        self._mon_hold = self.W @ out          # monitors of the held DOFs
+        if not np.any(out):
+            return None
+        if w.K_rows is None:
+            w.K_rows = self.K[w.dofs].tocsr()
+        return -(w.K_rows @ out)
 
     def active_dofs(self) -> np.ndarray:
         """Global DOFs integrated in the current window."""
@@ -472,11 +538,17 @@ class TrackBridgeStepper:
         and the compliance S of the rail outputs to the contact forces."""
         self._check_dt(dt)
         x = np.asarray(x, float)
+        key = (self._version, x.tobytes())
+        if self._pred_cache is not None and self._pred_cache[0] == key:
+            return self._pred_cache[1]
+        self._materialize()
         w = self._window_for(x)
         self._enter(w)
         c = self.c
         u, v, a = self._uw, self._vw, self._aw
         rhs = w.M @ (c["a0"] * u + c["a2"] * v + c["a3"] * a)
+        if self._f_hold is not None:
+            rhs += self._f_hold
         if w.C.nnz:
             rhs += w.C @ (c["a1"] * u + c["a4"] * v + c["a5"] * a)
         u_free = w.factor.solve(rhs)
@@ -496,25 +568,16 @@ class TrackBridgeStepper:
         S = (self._L @ Sg).reshape(5 * nc, 2 * nc)
         gq = ct.fields(-c["a1"] * u - c["a4"] * v - c["a5"] * a)
         r0 = self._outputs(ct.fields(u_free), gq, self._irregularity(x))
-        return Prediction(t=(self.step_index + 1) * self.dt, x=x, r0=r0, S=S,
-                          u_free=u_free, contacts=ct, window=w)
+        p = Prediction(t=(self.step_index + 1) * self.dt, x=x.copy(), r0=r0, S=S,
+                       u_free=u_free, contacts=ct, window=w)
+        self._pred_cache = (key, p)
+        return p
 
     def finish(self, p: Prediction, F: np.ndarray) -> None:
-        """End-of-step state under contact forces F (nw, 2, 2) [Fz, Fy] (pending until
-        ``commit``): one more solve with the contact loads."""
-        F = np.asarray(F, float).reshape(self.n_wheelsets, 2, 2)
-        w = p.window
-        f = p.contacts.load_vector(F.reshape(-1, 2), w.dofs.size)
-        if np.any(f):
-            u1 = p.u_free + w.factor.solve(f)
-            w.stats["step_solves"] += 1
-        else:
-            u1 = p.u_free.copy()
-        c = self.c
-        u, v, a = self._uw, self._vw, self._aw
-        a1 = c["a0"] * (u1 - u) - c["a2"] * v - c["a3"] * a
-        v1 = v + self.dt * ((1 - self.gamma) * a + self.gamma * a1)
-        self._pending = (w, u1, v1, a1, p.x.copy(), F.copy(), p.rail_vector(F))
+        """End the step under contact forces F (nw, 2, 2) [Fz, Fy]: pending until
+        ``commit``; its solve with the contact loads is made when the state is next used."""
+        F = np.array(F, float).reshape(self.n_wheelsets, 2, 2)
+        self._pending = (p, F, p.rail_vector(F))
 
     def trial_step(self, dt: float, x: np.ndarray, Fz: np.ndarray, Fy: np.ndarray
                    ) -> dict[str, np.ndarray]:
@@ -529,11 +592,12 @@ class TrackBridgeStepper:
         """Accept the pending step."""
         if self._pending is None:
             raise RuntimeError("commit() without a preceding trial_step()/finish()")
-        w, u1, v1, a1, x, F, rail = self._pending
-        w.stats["steps"] += 1
-        self._uw, self._vw, self._aw = u1, v1, a1
-        self.x, self.F, self._rail = x, F, rail
+        p, F, rail = self._pending
+        p.window.stats["steps"] += 1
+        self._lazy = (p, F)
+        self.x, self.F, self._rail = p.x.copy(), F, rail
         self.step_index += 1
+        self._version = _new_version()
         self._pending = None
 
     # ------------------------------------------------------------------ statics
@@ -546,6 +610,10 @@ class TrackBridgeStepper:
         x = np.asarray(x, float)
         F = np.stack([np.asarray(Fz, float), np.asarray(Fy, float)], axis=-1)
         self.window = None
+        self._lazy = None
+        self._pred_cache = None
+        self._version = _new_version()
+        self._u_held = np.zeros(self.n)
         w = self._window_for(x)
         self._enter(w)
         self.step_index = 0
@@ -597,12 +665,13 @@ class TrackBridgeStepper:
 
     def monitor_vector(self) -> np.ndarray:
         """Monitor values at the committed state, in ``channels()`` order."""
+        self._materialize()
         w = self.window
         if w is None:
             return np.zeros(len(self.channels_))
         if w.W is None:
             w.W = self.W[:, w.dofs].tocsr()
-        return np.where(self.is_acc, w.W @ self._aw, w.W @ self._uw)
+        return np.where(self.is_acc, w.W @ self._aw, w.W @ self._uw + self._mon_hold)
 
     def monitors(self) -> dict[str, float]:
         return dict(zip([c.name for c in self.channels_], self.monitor_vector().tolist()))

@@ -108,7 +108,16 @@ class MonolithicSolver:
 
     # ---------------------------------------------------------------- stepping
     def step(self) -> int:
-        """One coupled step; returns the Newton iterations used."""
+        """One coupled step; returns the Newton iterations used. Raises :class:`RunError`
+        naming the time and the cause when the step cannot be solved."""
+        try:
+            return self._step()
+        except RunError:
+            raise
+        except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
+            raise RunError(f"t = {(self.n + 1) * self.dt:.6g} s: {exc}") from None
+
+    def _step(self) -> int:
         veh, tb, nw = self.vehicle, self.track, self.nw
         t1 = (self.n + 1) * self.dt
         x1 = veh.contact_x(t1)
