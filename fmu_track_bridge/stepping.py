@@ -330,16 +330,25 @@ class TrackBridgeStepper:
         return self.step_index * self.dt
 
     def get_state(self) -> dict[str, Any]:
-        """Complete state (copies); a pending (uncommitted) step is not part of it."""
+        """Complete committed state (a pending, uncommitted step is not part of it).
+
+        The arrays are shared with the stepper, which never modifies an array in place
+        (every step makes new ones), and are marked read-only: taking a state costs no
+        copy of the 3 × n DOF vectors, and restoring it is bit for bit.
+        """
         self._materialize()
         w = self.window
-        return {"u": self.u, "v": self.v, "a": self.a,
+        for arr in (self._uw, self._vw, self._aw, self._u_held):
+            arr.flags.writeable = False
+        return {"uw": self._uw, "vw": self._vw, "aw": self._aw, "held": self._u_held,
                 "step": self.step_index, "x": self.x.copy(), "F": self.F.copy(),
-                "rail": self._rail.copy(), "held": self._u_held.copy(),
+                "rail": self._rail.copy(),
                 "window": None if w is None else (w.lo, w.hi), "version": self._version}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
+        """Restore a state of :meth:`get_state` (also one that went through pickling)."""
         self._lazy = None
+        self._pending = None
         self._version = str(state.get("version") or _new_version())
         self.step_index = int(state["step"])
         self.x = np.array(state["x"], float)
@@ -347,13 +356,16 @@ class TrackBridgeStepper:
         self._rail = np.array(state["rail"], float)
         w = state["window"]
         self.window = None if w is None else self._get_window(float(w[0]), float(w[1]))
-        d = self.window.dofs if self.window is not None else np.zeros(0, dtype=np.int64)
-        self._u_held = np.array(state["held"], float)
+        n_w = 0 if self.window is None else self.window.dofs.size
+        arrays = []
+        for key in ("uw", "vw", "aw"):
+            a = np.asarray(state[key], dtype=float)
+            if a.shape != (n_w,):
+                raise ValueError(f"state[{key!r}] has shape {a.shape}, expected ({n_w},)")
+            arrays.append(a)
+        self._uw, self._vw, self._aw = arrays
+        self._u_held = np.asarray(state["held"], dtype=float)
         self._f_hold = self._holding_load(self.window) if self.window is not None else None
-        self._uw = np.array(state["u"], float)[d]
-        self._vw = np.array(state["v"], float)[d]
-        self._aw = np.array(state["a"], float)[d]
-        self._pending = None
 
     def _materialize(self) -> None:
         """Apply a lazily committed step: one solve with its contact loads."""
