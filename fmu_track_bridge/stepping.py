@@ -261,6 +261,8 @@ class TrackBridgeStepper:
         self.K_eff = (self.K + self.c["a0"] * self.M + self.c["a1"] * self.C).tocsr()
         self.dof_x = model.dof_x()
         self.contact_dofs = model.contact_dofs()
+        self._fixed = np.zeros(self.n, dtype=bool)
+        self._fixed[model.fixed] = True
         # element-local DOFs (of 12) that contact outputs read and that contact forces load
         comps = [UY, UZ, RX, RY, RZ]
         self._row_local = np.array(comps + [6 + c for c in comps])
@@ -506,7 +508,12 @@ class TrackBridgeStepper:
         if np.any(dy):                          # running line off the axis: uz += rx·dy
             Wf[:, 0, RX], Wf[:, 0, 6 + RX] = (1.0 - xi) * dy, xi * dy
             Wf[:, 1, RX], Wf[:, 1, 6 + RX] = -dy / L, dy / L
-        dofs = w.pos[base[:, None] + np.arange(12)[None, :]]          # (nc, 12)
+        g = base[:, None] + np.arange(12)[None, :]
+        # off the structure (or over a gap between girders): no load, no displacement;
+        # on supported DOFs (held at zero): no contribution
+        Wf[~inside] = 0.0
+        Wf *= ~self._fixed[g][:, None, :]
+        dofs = w.pos[g]                                               # (nc, 12)
         used = np.any(Wf != 0.0, axis=1)
         if np.any(dofs[used] < 0):
             raise RuntimeError(
@@ -615,10 +622,10 @@ class TrackBridgeStepper:
     # ------------------------------------------------------------------ statics
     def initialize(self, x: np.ndarray, Fz: np.ndarray, Fy: np.ndarray
                    ) -> dict[str, np.ndarray]:
-        """Static equilibrium at t = 0 under forces (nw, 2) at contacts x (nw,), moving
-        with the train: u0 static, v0 the quasi-static velocity (central difference of the
-        static solutions with the forces shifted by ∓v·dt), a0 from the equation of motion.
-        Returns the rail outputs at x."""
+        """Equilibrium at t = 0 under forces (nw, 2) at contacts x (nw,) moving with the
+        train (quasi-static): v0 the velocity of the static deflection (central difference
+        of the static solutions with the forces shifted by ∓v·dt), u0 = K⁻¹(f − C v0) and
+        a0 = 0, so the equation of motion holds at t = 0. Returns the rail outputs at x."""
         x = np.asarray(x, float)
         F = np.stack([np.asarray(Fz, float), np.asarray(Fy, float)], axis=-1)
         self.window = None
@@ -636,11 +643,12 @@ class TrackBridgeStepper:
             f = self._contact_tables(w, xx).load_vector(F.reshape(-1, 2), d.size)
             return Ks.solve(f)
 
-        u0 = static(x)
         h = self.speed * self.dt
         v0 = (static(x + h) - static(x - h)) / (2 * self.dt)
-        r = -(w.C @ v0) if w.C.nnz else np.zeros(d.size)
-        a0 = factorize(w.M, spd=True).solve(r) if np.any(r) else np.zeros(d.size)
+        u0 = static(x)
+        if w.C.nnz:                       # damping forces of the moving deflection
+            u0 = u0 - Ks.solve(w.C @ v0)
+        a0 = np.zeros(d.size)             # so that K u0 + C v0 = f: equilibrium at t = 0
         self._uw, self._vw, self._aw = u0, v0, a0
         self.x, self.F = x.copy(), F
         ct = self._contact_tables(w, x)

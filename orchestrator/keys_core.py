@@ -185,10 +185,6 @@ def _check_integrator(sc: dict[str, dict[str, Any]]) -> None:
 
 def _check_bridge(sc: dict[str, dict[str, Any]]) -> None:
     b = sc["bridge"]
-    if sc["track"]["type"] == "none" and sc["train"]["model"] != "moving_force":
-        raise ScenarioError(f"track.type = 'none' carries only moving forces; train.model = "
-                            f"{sc['train']['model']!r} needs track.type 'rigid' or 'slab'",
-                            "track.type")
     f = b["rayleigh_frequencies"]
     if f is not None and not f[0] < f[1]:
         raise ScenarioError(f"bridge.rayleigh_frequencies = {f}: the first must be smaller "

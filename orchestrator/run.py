@@ -262,7 +262,6 @@ def run(sc: dict, out_dir: str | Path, scenario_path: str = "") -> dict[str, Any
 
         return run_monolithic(sc, out_dir, scenario_path)
     raise ScenarioError(
-        f"train.model = {model!r} on track.type = {track!r} is not available in this "
-        "version: `ttbi run` supports train.model = 'moving_force' on track.type = 'none' "
-        "or 'slab', and the vehicle models on track.type = 'rigid' (the coupled "
-        "vehicle–track–bridge solver is not there yet)", "train.model")
+        f"train.model = {model!r} on track.type = {track!r}: moving forces need a structure "
+        "(track.type = 'none' or 'slab'); a rigid track carries vehicle models only",
+        "track.type")
