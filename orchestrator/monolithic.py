@@ -103,7 +103,7 @@ class MonolithicSolver:
             raise RunError(f"static equilibrium of train and track did not converge in "
                            f"{max_iter} iterations (last change {change:.3g} N)")
         tb.initialize(x0, F[..., 0], F[..., 1])
-        self._F_hist = [F, F]
+        self._F_hist = [F, F, F]
         return used
 
     # ---------------------------------------------------------------- stepping
@@ -123,7 +123,8 @@ class MonolithicSolver:
         x1 = veh.contact_x(t1)
         p = tb.predict(self.dt, x1)
         S = p.S.reshape(5, nw, 2, nw * 4).transpose(1, 2, 0, 3).reshape(nw * 10, nw * 4)
-        F = 2.0 * self._F_hist[-1] - self._F_hist[-2]         # linear extrapolation
+        H = self._F_hist                                   # quadratic extrapolation
+        F = 3.0 * H[-1] - 3.0 * H[-2] + H[-3]
         F[..., 0] = np.maximum(F[..., 0], 0.0)                # no tension predicted
         res_prev = np.inf
         for it in range(1, self.max_iter + 1):
@@ -155,7 +156,7 @@ class MonolithicSolver:
         veh.commit()
         tb.commit()
         self.n += 1
-        self._F_hist = [self._F_hist[-1], F]
+        self._F_hist = [self._F_hist[-2], self._F_hist[-1], F]
         self.stats.iterations.append(it)
         self._check_contact(F, t1)
         return it
