@@ -1,24 +1,37 @@
-"""Per-step cost of the multibody vehicle model (1 and 3 cars).
+"""Per-call cost of ``VehicleModel.trial_step`` (multibody model, 1 and 3 cars).
 
-Run: ``.venv/bin/python benchmarks/vehicle_step.py``. Each case runs 300 km/h over a rigid
-track with a smooth random irregularity (vertical and lateral, 0.5 mm, wavelengths 10–80 m)
-at dt = 0.25 ms, the paper's time-step scale; it reports the mean wall time of
-``step`` (forces only) and of ``trial_step(..., jacobian=True)`` + ``commit``, and the mean
-number of Newton iterations.
+Run: ``.venv/bin/python benchmarks/vehicle_step.py [--steps N] [--repeat R]``.
+
+The paper scenario (``scenarios/paper.toml``: CRH-type cars at 300 km/h, dt = 0.24 ms) with
+``train.n_cars`` set to 1 and 3, over a rigid rail:
+
+* ``flat``: the undisplaced rail, ``trial_step`` repeated from the static state (1 Newton
+  iteration);
+* ``irregular``: a smooth random irregularity (vertical and lateral, 0.5 mm, wavelengths
+  10–80 m), one ``trial_step`` per time step followed by ``commit`` (the time of ``commit``
+  and of building the rail input is not counted); typically 2 Newton iterations;
+* ``random``: rail z, y of 2e-5 m drawn afresh every step (white noise, wheels unloading):
+  a harsh case with 3 iterations.
+
+Each case is timed with and without the rail Jacobian; a block of steps is re-run ``R``
+times from the same state (``get_state``/``set_state``) and the fastest block is reported
+(the machine may be shared), as ms per ``trial_step`` call, with the mean Newton iterations.
 """
 
 from __future__ import annotations
 
+import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
-from fmu_vehicle import make_vehicle
+from fmu_vehicle.model import VehicleModel
+from fmu_vehicle.stepping import flat_rail
 from orchestrator.rigid_track import rail_state
-from orchestrator.scenario import validate
+from orchestrator.scenario import load
 
-BRIDGE = {"n_spans": 3, "span_length": 32.6, "E": 3.5e10, "I_vertical": 8.0,
-          "mass_per_length": 3.0e4}
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 
 
 def _irregularity(seed: int = 0):
@@ -35,34 +48,61 @@ def _irregularity(seed: int = 0):
     return f
 
 
-def bench(n_cars: int, n_steps: int = 2000, dt: float = 2.5e-4) -> dict[str, float]:
-    sc = validate({"simulation": {"speed": 83.33, "dt": dt},
-                   "train": {"model": "multibody", "n_cars": n_cars},
-                   "track": {"type": "rigid"}, "bridge": dict(BRIDGE)})
-    m = make_vehicle(sc)
-    irr = _irregularity()
-    rails = [rail_state(irr, m.contact_x((n + 1) * dt), m.speed) for n in range(2 * n_steps)]
-    m.reset_static(rail_state(irr, m.contact_x(0.0), m.speed))
-    its = 0
-    t0 = time.perf_counter()
-    for n in range(n_steps):
-        its += m.step(dt, rails[n]).iterations
-    t_step = (time.perf_counter() - t0) / n_steps
-    t0 = time.perf_counter()
-    for n in range(n_steps, 2 * n_steps):
-        m.trial_step(dt, rails[n], jacobian=True)
-        m.commit()
-    t_jac = (time.perf_counter() - t0) / n_steps
-    return {"n_cars": n_cars, "step_ms": 1e3 * t_step, "step_jac_ms": 1e3 * t_jac,
-            "newton_its": its / n_steps}
+def _model(n_cars: int) -> VehicleModel:
+    sc = {name: dict(body) for name, body in load(SCENARIO).items()}
+    sc["train"]["n_cars"] = n_cars
+    return VehicleModel.from_params(sc)
+
+
+def _rails(m: VehicleModel, case: str, n_steps: int, dt: float) -> list[dict]:
+    nw = m.n_wheelsets
+    if case == "flat":
+        return [flat_rail(nw)] * n_steps
+    if case == "irregular":
+        irr = _irregularity()
+        m.reset_static(rail_state(irr, m.contact_x(0.0), m.speed))
+        return [rail_state(irr, m.contact_x((n + 1) * dt), m.speed) for n in range(n_steps)]
+    rng = np.random.default_rng(1)
+    m.reset_static()
+    return [{"z": 2e-5 * rng.standard_normal((nw, 2)), "vz": np.zeros((nw, 2)),
+             "y": 2e-5 * rng.standard_normal((nw, 2)), "vy": np.zeros((nw, 2))}
+            for _ in range(n_steps)]
+
+
+def bench(n_cars: int, case: str, jacobian: bool, n_steps: int = 200, repeat: int = 7,
+          dt: float = 2.4e-4) -> tuple[float, float]:
+    """(ms per trial_step call, mean Newton iterations)."""
+    m = _model(n_cars)
+    rails = _rails(m, case, n_steps, dt)
+    start = m.get_state()
+    m.trial_step(dt, rails[0], jacobian=jacobian)          # warm the per-dt caches
+    best, its = np.inf, 0
+    clock = time.perf_counter
+    for _ in range(repeat):
+        m.set_state(start)
+        spent, its = 0.0, 0
+        for rail in rails:
+            t0 = clock()
+            out = m.trial_step(dt, rail, jacobian=jacobian)
+            spent += clock() - t0
+            its += out.iterations
+            if case != "flat":
+                m.commit()
+        best = min(best, spent)
+    return 1e3 * best / n_steps, its / n_steps
 
 
 def main() -> None:
-    for n in (1, 3):
-        r = bench(n)
-        print(f"{r['n_cars']} car(s), {4 * n} wheelsets: step {r['step_ms']:.3f} ms, "
-              f"step + Jacobian {r['step_jac_ms']:.3f} ms, "
-              f"{r['newton_its']:.2f} Newton iterations/step")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=200, help="steps per timed block")
+    ap.add_argument("--repeat", type=int, default=7, help="blocks (fastest is reported)")
+    args = ap.parse_args()
+    print(f"{'cars':>4} {'rail':>10} {'trial_step':>12} {'+ Jacobian':>12} {'Newton its':>11}")
+    for n_cars in (1, 3):
+        for case in ("flat", "irregular", "random"):
+            t0, its = bench(n_cars, case, False, args.steps, args.repeat)
+            t1, _ = bench(n_cars, case, True, args.steps, args.repeat)
+            print(f"{n_cars:>4} {case:>10} {t0:>9.3f} ms {t1:>9.3f} ms {its:>11.2f}")
 
 
 if __name__ == "__main__":

@@ -24,8 +24,11 @@ Forces on the wheel in track axes: the normal force acts along n = (0, −σ sin
 (towards the track centre and upward), the lateral creep force along t = (0, cos δ, −σ sin δ).
 Wheel→rail forces are the opposite; Fz > 0 pushes the rail down.
 
-All functions take real or complex arrays, so derivatives are obtained by the complex-step
-method (exact to round-off, no step-size tuning) in :meth:`WheelRailContact.evaluate`.
+The module-level functions and :meth:`WheelRailContact.wheel_forces` take real or complex
+arrays (complex-step differentiation, used as the reference in the tests);
+:meth:`WheelRailContact.kernel` evaluates the same formulas in real arithmetic together with
+their exact analytic derivatives along any set of directions, one numpy operation per term
+for all wheels and directions at once (the models' hot path).
 """
 
 from __future__ import annotations
@@ -189,11 +192,88 @@ class ContactEval:
     dF_du: np.ndarray | None = None
 
 
-_H = 1e-30
+_TINY = 1e-300        # guards the creep-force norm in the SHE derivative
+
+
+_FWD = ("r0", "sl", "atl", "sg", "sgb", "msgb", "msg", "sgbv", "zero", "one", "G", "v",
+        "three", "i27", "i3", "mk11", "mk22", "k23", "k33", "mu")
+_DER = ("C_r", "C_dz", "C_sph", "C_xix", "C_y0", "C_yv", "C_yr", "C_sp0", "C_sps", "Pph",
+        "npc", "two3", "four3", "t227")
+
+
+class KernelConsts:
+    """Constant arrays of :meth:`WheelRailContact.kernel` for one data layout.
+
+    The kernel works on arrays of shape (D, n): n = 2·n_wheelsets wheels (index 2·i + side)
+    and D derivative directions, the state replicated along D (numpy's cost here is per call,
+    not per element, and same-shape operands avoid the broadcasting overhead). Every constant
+    is therefore stored as a full (D, n) array (a scalar as an array of equal values gives
+    the same result as the scalar). ``P`` (8, D): column d is a direction in :data:`WHEELSET_VARS`
+    space; the kernel returns the directional derivatives Σ_i P[i, d]·∂(·)/∂w_i (e.g. the
+    Newmark Newton directions e_q + c_v·e_v). Without ``P``: D = 1, forces only.
+    """
+
+    def __init__(self, contact: WheelRailContact, n_wheelsets: int,
+                 P: np.ndarray | None = None) -> None:
+        p, v, c, sg = contact.p, contact.v, contact.creep, SIDE_SIGN
+        self.n_wheelsets = int(n_wheelsets)
+        self.P = None if P is None else np.asarray(P, float)
+        if self.P is not None and (self.P.ndim != 2 or self.P.shape[0] != 8):
+            raise ValueError(f"direction matrix must have shape (8, D), got {self.P.shape}")
+        D = 1 if self.P is None else self.P.shape[1]
+        self.shape = (D, 2 * self.n_wheelsets)
+
+        def full(x) -> np.ndarray:                 # per side (2,) or scalar → (D, n)
+            return np.ascontiguousarray(np.broadcast_to(
+                np.tile(np.broadcast_to(np.asarray(x, float), (2,)), self.n_wheelsets),
+                self.shape))
+
+        fwd = {"r0": p.r0, "sl": sg * p.conicity, "atl": np.arctan(p.conicity), "sg": sg,
+               "sgb": sg * p.b, "msgb": -sg * p.b, "msg": -sg, "sgbv": sg * p.b / v,
+               "zero": 0.0, "one": 1.0, "G": p.G, "v": v, "three": 3.0, "i27": 1.0 / 27.0,
+               "i3": 1.0 / 3.0, "mk11": -c.k11, "mk22": -c.k22, "k23": c.k23, "k33": c.k33,
+               "mu": c.mu}
+        for k in _FWD:
+            setattr(self, k, full(fwd[k]))
+        self.fwd = tuple(getattr(self, k) for k in _FWD)
+        self.der: tuple[np.ndarray, ...] = ()
+        if self.P is None:
+            return
+        Pm = self.P
+
+        def e(i: int) -> np.ndarray:               # direction weights of variable i, (D, n)
+            return np.ascontiguousarray(np.broadcast_to(Pm[i][:, None], self.shape))
+
+        Py, Pz, Pph, Pps, Pvy, Pvph, Pvps = e(0), e(1), e(2), e(3), e(4), e(6), e(7)
+        sl, sgb, sgF = self.sl, self.sgb, self.sg
+        C_r = sl * Py                              # ∂r/∂d
+        der = {"C_r": C_r,
+               "C_dz": Pz + sgb * Pph + C_r,       # ∂δz/∂d
+               "C_sph": sgF * Pph,                 # ∂cos δ = C_sph·sin δ, ∂sin δ = −C_sph·cos δ
+               "C_xix": -C_r / p.r0 - (sgb / v) * Pvps,            # ∂ξx/∂d
+               "C_y0": Pvy / v - Pps, "C_yv": -C_r / v, "C_yr": -Pvph / v,
+               # ∂ξy/∂d = C_y0 + C_yv·φ̇ + C_yr·r
+               "C_sp0": Pvps / v, "C_sps": p.conicity * Py,        # ∂ξsp/∂d = C_sp0
+               "Pph": Pph,                                         # + P_φ cos δ/r + C_sps sin δ/r²
+               "npc": full(1.5 / p.G), "two3": full(2.0 / 3.0), "four3": full(4.0 / 3.0),
+               "t227": full(2.0 / 27.0)}
+        for k in _DER:
+            setattr(self, k, np.ascontiguousarray(der[k]))
+        self.der = tuple(getattr(self, k) for k in _DER)
+
+    @property
+    def n_dirs(self) -> int:
+        """Number of derivative directions D (0 without ``P``)."""
+        return 0 if self.P is None else self.P.shape[1]
 
 
 class WheelRailContact:
-    """Contact of all wheels of a train (stateless; speed v in m/s, > 0)."""
+    """Contact of all wheels of a train (stateless; speed v in m/s, > 0).
+
+    :meth:`kernel` is the implementation used by the models: forces and (optionally) exact
+    analytic directional derivatives in one real-arithmetic pass over all wheels.
+    :meth:`evaluate` returns the same quantities in the :class:`ContactEval` layout.
+    """
 
     def __init__(self, p: ContactParams, v: float) -> None:
         if v <= 0.0:
@@ -202,12 +282,135 @@ class WheelRailContact:
         self.v = float(v)
         self.profile = ConicalProfile(p.r0, p.conicity, p.b)
         self.creep = CreepLaw.from_params(p)
+        self._consts: dict[tuple[int, int], KernelConsts] = {}
 
+    def consts(self, n_wheelsets: int, P: np.ndarray | None = None) -> KernelConsts:
+        """:class:`KernelConsts` for ``n_wheelsets`` and direction matrix ``P`` (8, D)."""
+        return KernelConsts(self, n_wheelsets, P)
+
+    # ------------------------------------------------------------------ kernel
+    @staticmethod
+    def kernel(Xq: np.ndarray, Xv: np.ndarray, Xr: np.ndarray, K: KernelConsts,
+               generalized: bool = True
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
+        """Wheel forces on all wheels and, if ``K`` has directions, their derivatives.
+
+        ``Xq`` (4, D, n): wheelset y, z, φ, ψ at each wheel; ``Xv`` (3, D, n): ẏ, φ̇, ψ̇;
+        ``Xr`` (3, D, n): rail z, y, vy — all replicated along D (shape ``K.shape``).
+        Returns ``(F, dF, N, dn)``: ``F`` (5, D, n) = (Fx, Fy, Fz, σbFz − rFy, −σbFx + Mz),
+        the forces on the wheel in track axes followed by the wheel's contributions to the
+        generalized wheelset forces [y, z, φ, ψ] (so ``F[1:5]`` are those contributions);
+        only the first 3 rows without ``generalized``; rows equal along D. ``dF`` (5, D, n)
+        their derivatives along the D directions (None without directions). ``N`` (D, n)
+        normal force, ``dn`` (D, n) normal approach (m, > 0 in contact).
+        Every force depends on wheelset and rail only through y − y_rail, z − z_rail and
+        ẏ − ẏ_rail, so derivatives w.r.t. the rail inputs are the negated ones w.r.t. the
+        wheelset's y, z, ẏ. The formulas are those of :meth:`wheel_forces` (forces equal to a
+        few ulp; the cancellation-prone δz = ... + (r − r0) and ξx = 1 − r/r0 − ... are kept
+        in the same form).
+        """
+        (r0, sl, atl, sg, sgb, msgb, msg, sgbv, zero, one, G_, v, three, i27, i3, mk11, mk22,
+         k23, k33, mu) = K.fwd
+        y, z, ph, ps = Xq
+        vy, vph, vps = Xv
+        zr, yr, vyr = Xr
+        dy = y - yr
+        r = r0 + sl * dy
+        dlt = atl - sg * ph
+        sd, cd = np.sin(dlt), np.cos(dlt)
+        dz = z + sgb * ph + (r - r0) - zr
+        dn = dz * cd
+        x = np.maximum(dn, zero) / G_
+        sx = np.sqrt(x)
+        N = x * sx                                       # (δ/G)^1.5
+        xi_x = one - r / r0 - sgbv * vps
+        xi_y = (vy - r * vph - vyr) / v - ps
+        xi_sp = vps / v - sg * sd / r
+        pos = N > zero
+        allpos = pos.all()                  # usual case: skip the no-contact branches
+        Ns = N if allpos else np.where(pos, N, one)
+        n13 = Ns ** (1.0 / 3.0)
+        n23 = n13**2
+        f11m = mk11 * n23
+        f22m = mk22 * n23
+        f23 = k23 * Ns
+        f33 = k33 * Ns * n13
+        Fxl = f11m * xi_x
+        t_y = f22m * xi_y
+        w_sp = f23 * xi_sp
+        Fyl = t_y - w_sp
+        Ft = np.hypot(Fxl, Fyl)
+        muN = mu * Ns
+        beta = Ft / muN
+        small = beta <= three
+        allsmall = small.all()              # usual case: no SHE branch above β = 3
+        if allsmall:                        # ε = 1 − β/3 + β²/27
+            inv = None
+            eps = (beta * i27 - i3) * beta + one
+        else:
+            inv = one / np.where(small, one, beta)
+            eps = np.where(small, (beta * i27 - i3) * beta + one, inv)
+        if not allpos:
+            eps = np.where(pos, eps, zero)
+        derivs = K.P is not None
+        F = np.empty((5 if generalized else 3, *Fxl.shape))
+        Fx = np.multiply(eps, Fxl, out=F[0])
+        Fyc = eps * Fyl
+        Fy = np.add(msg * N * sd, Fyc * cd, out=F[1])
+        Fz = np.subtract(-N * cd, sg * Fyc * sd, out=F[2])
+        if generalized or derivs:
+            u_y = f23 * xi_y
+            u_sp = f33 * xi_sp
+            Mzl = u_y - u_sp
+            Mz = eps * Mzl
+        if generalized:
+            np.subtract(sgb * Fz, r * Fy, out=F[3])
+            np.add(msgb * Fx, Mz, out=F[4])
+        if not derivs:
+            return F, None, N, dn
+        (C_r, C_dz, C_sph, C_xix, C_y0, C_yv, C_yr, C_sp0, C_sps, Pph, npc, two3, four3,
+         t227) = K.der
+        # normal force and its relative change ρ = N_d/N
+        N_d = (npc * sx) * (C_dz * cd + C_sph * (dz * sd))
+        rho = N_d / Ns
+        rho23 = two3 * rho
+        # creepages
+        xiy_d = C_y0 + C_yv * vph + C_yr * r
+        xisp_d = C_sp0 + Pph * (cd / r) + C_sps * (sd / (r * r))
+        # Kalker linear forces: f11, f22 ∝ N^(2/3), f23 ∝ N, f33 ∝ N^(4/3)
+        Fxl_d = rho23 * Fxl + f11m * C_xix
+        Fyl_d = (rho23 * t_y - rho * w_sp) + (f22m * xiy_d - f23 * xisp_d)
+        Mzl_d = (rho * u_y - (four3 * rho) * u_sp) + (f23 * xiy_d - f33 * xisp_d)
+        # SHE saturation ε(β), β = |F|/(μN)
+        c = one / (np.maximum(Ft, _TINY) * muN)
+        beta_d = (Fxl * c) * Fxl_d + (Fyl * c) * Fyl_d - beta * rho
+        if allsmall:
+            epsp = t227 * beta - i3
+        else:
+            epsp = np.where(small, t227 * beta - i3, -(inv * inv))
+        if not allpos:
+            epsp = np.where(pos, epsp, zero)
+        eps_d = epsp * beta_d
+        dF = np.empty((5, *Fxl.shape))
+        Fx_d = np.add(eps_d * Fxl, eps * Fxl_d, out=dF[0])
+        Fyc_d = eps_d * Fyl + eps * Fyl_d
+        Mz_d = eps_d * Mzl + eps * Mzl_d
+        # track axes and generalized forces (∂δ/∂φ = −σ turns sin/cos into each other)
+        msd = msg * sd
+        Fy_d = np.subtract(msd * N_d + cd * Fyc_d, Pph * Fz, out=dF[1])
+        Fz_d = np.add(Pph * Fy - cd * N_d, msd * Fyc_d, out=dF[2])
+        np.subtract(sgb * Fz_d - r * Fy_d, C_r * Fy, out=dF[3])
+        np.add(msgb * Fx_d, Mz_d, out=dF[4])
+        return F, dF, N, dn
+
+    # --------------------------------------------------------------- reference
     def wheel_forces(self, w: tuple, rail: tuple):
         """Forces on the wheels (Fx, Fy, Fz, Mz) in track axes and N, each shape (..., 2).
 
         ``w`` = 8 wheelset arrays (..., 1) in :data:`WHEELSET_VARS` order, ``rail`` = 5 rail
-        arrays (..., 2) in :data:`RAIL_VARS` order. Real or complex.
+        arrays (..., 2) in :data:`RAIL_VARS` order. Real or complex: this is the direct
+        transcription of the model (using :func:`hertz_normal_force` and
+        :meth:`CreepLaw.saturated_forces`), kept as the reference of :meth:`kernel`.
         """
         yw, zw, phw, psw, vyw, _vzw, vphw, vpsw = w
         zr, _vzr, yr, vyr, _phr = rail
@@ -226,54 +429,44 @@ class WheelRailContact:
         Fz = -N * cd - sg * Fyc * sd
         return Fx, Fy, Fz, Mz, N, r
 
-    def _generalized(self, Fx, Fy, Fz, Mz, r):
-        sg, b = SIDE_SIGN, self.p.b
-        return np.stack([Fy.sum(-1), Fz.sum(-1), (sg * b * Fz - r * Fy).sum(-1),
-                         (-sg * b * Fx + Mz).sum(-1)], axis=-1)
-
     def evaluate(self, qw: np.ndarray, vw: np.ndarray, rail: Mapping[str, np.ndarray],
                  derivatives: bool = True, wrt_rail: bool = False) -> ContactEval:
         """Contact forces for wheelset displacements/velocities ``qw``, ``vw`` (nw, 4).
 
         ``rail``: mapping of :data:`RAIL_VARS` to arrays (nw, 2). With ``derivatives`` the
         derivatives w.r.t. the wheelset variables are returned, with ``wrt_rail`` also those
-        w.r.t. the rail inputs (complex step, one vectorized evaluation).
+        w.r.t. the rail inputs (analytic, one vectorized :meth:`kernel` pass).
         """
-        wv = np.concatenate([qw, vw], axis=1)                      # (nw, 8)
-        ru = np.stack([np.asarray(rail[k], float) for k in RAIL_VARS], axis=-1)  # (nw, 2, 5)
+        nw = qw.shape[0]
+        ru = [np.asarray(rail[k], float).reshape(2 * nw) for k in RAIL_VARS]
+        key = (nw, 8 if derivatives else 0)
+        K = self._consts.get(key)
+        if K is None:
+            K = self._consts[key] = self.consts(nw, np.eye(8) if derivatives else None)
+        D = K.shape[0]
+
+        def rep(a: np.ndarray) -> np.ndarray:          # (nw,) per wheelset → (D, 2·nw)
+            return np.broadcast_to(np.repeat(np.asarray(a, float), 2), K.shape)
+
+        Xq = np.stack([rep(qw[:, i]) for i in range(4)])
+        Xv = np.stack([rep(vw[:, i]) for i in (0, 2, 3)])
+        Xr = np.stack([np.broadcast_to(ru[k], K.shape) for k in (0, 2, 3)])
+        F, dF, N, _ = self.kernel(Xq, Xv, Xr, K)
+        out = ContactEval(Q=F[1:, 0].reshape(4, nw, 2).sum(-1).T.copy(),
+                          Fz=-F[2, 0].reshape(nw, 2), Fy=-F[1, 0].reshape(nw, 2),
+                          Fx=-F[0, 0].reshape(nw, 2), N=N[0].reshape(nw, 2).copy())
         if not derivatives:
-            Fx, Fy, Fz, Mz, N, r = self.wheel_forces(
-                tuple(wv[:, i:i + 1] for i in range(8)), tuple(ru[..., k] for k in range(5)))
-            return ContactEval(Q=self._generalized(Fx, Fy, Fz, Mz, r), Fz=-Fz, Fy=-Fy,
-                               Fx=-Fx, N=N)
-        nd = 8 + (5 if wrt_rail else 0)
-        W = np.repeat(wv[None].astype(complex), nd, axis=0)        # (nd, nw, 8)
-        W[np.arange(8), :, np.arange(8)] += 1j * _H
-        U = np.repeat(ru[None].astype(complex), nd, axis=0)        # (nd, nw, 2, 5)
+            return out
+        dG = dF[1:].reshape(4, D, nw, 2)                            # (4, 8, nw, 2)
+        out.dQ_dw = dG.sum(-1).transpose(2, 0, 1).copy()            # (nw, 4, 8)
+        dFr = -dG[[1, 0]]                                           # (f, 8, nw, 2) rail forces
+        out.dF_dw = dFr.transpose(2, 3, 0, 1).copy()                # (nw, 2, 2, 8)
         if wrt_rail:
-            U[8 + np.arange(5), :, :, np.arange(5)] += 1j * _H
-        Fx, Fy, Fz, Mz, N, r = self.wheel_forces(
-            tuple(W[..., i:i + 1] for i in range(8)), tuple(U[..., k] for k in range(5)))
-        Q = self._generalized(Fx, Fy, Fz, Mz, r)                    # (nd, nw, 4)
-        F = np.stack([-Fz, -Fy], axis=-1)                           # (nd, nw, 2, 2)
-        out = ContactEval(Q=Q[0].real.copy(), Fz=F[0, ..., 0].real.copy(),
-                          Fy=F[0, ..., 1].real.copy(), Fx=-Fx[0].real.copy(),
-                          N=N[0].real.copy())
-        out.dQ_dw = np.moveaxis(Q[:8].imag / _H, 0, -1)            # (nw, 4, 8)
-        out.dF_dw = np.moveaxis(F[:8].imag / _H, 0, -1)            # (nw, 2, 2, 8)
-        if wrt_rail:
-            # side s forces depend on side s rail inputs only, so both sides were perturbed
-            # together; split Q's derivative per side through the side-wise generalized map.
-            dFx = np.moveaxis(Fx[8:].imag / _H, 0, -1)             # (nw, 2, 5)
-            dFy = np.moveaxis(Fy[8:].imag / _H, 0, -1)
-            dFz = np.moveaxis(Fz[8:].imag / _H, 0, -1)
-            dMz = np.moveaxis(Mz[8:].imag / _H, 0, -1)
-            rr = r[0].real[..., None]                               # (nw, 2, 1)
-            sg = SIDE_SIGN[:, None]
-            b = self.p.b
-            dr = np.moveaxis(r[8:].imag / _H, 0, -1)                # (nw, 2, 5)
-            Fy0 = Fy[0].real[..., None]
-            out.dQ_du = np.stack([dFy, dFz, sg * b * dFz - rr * dFy - dr * Fy0,
-                                  -sg * b * dFx + dMz], axis=1)     # (nw, 4, 2, 5)
-            out.dF_du = np.moveaxis(F[8:].imag / _H, 0, -1)         # (nw, 2, 2, 5)
+            # d/d(z, y, vy)_rail = −d/d(z, y, vy)_wheelset, side by side; vz, φ do not enter
+            cols = [1, 0, 4]                                        # wheelset z, y, vy
+            dQu = np.zeros((nw, 4, 2, 5))
+            dQu[..., [0, 2, 3]] = -dG[:, cols].transpose(2, 0, 3, 1)
+            dFu = np.zeros((nw, 2, 2, 5))
+            dFu[..., [0, 2, 3]] = -dFr[:, cols].transpose(2, 3, 0, 1)
+            out.dQ_du, out.dF_du = dQu, dFu
         return out
