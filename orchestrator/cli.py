@@ -54,6 +54,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="span lengths (m), default 20 32.6")
     p.add_argument("--out", default=None, help="output folder (default: out/study_<kind>)")
 
+    p = sub.add_parser("build-fmus", help="build Vehicle.fmu, TrackBridge.fmu and the SSP file",
+                       add_help=False)
+    p.add_argument("args", nargs=argparse.REMAINDER,
+                   help="options of build_fmus.py (--scenario, --out, --force, ...; -h)")
+
     p = sub.add_parser("keys", help="print the scenario key reference (Markdown)")
     p.add_argument("--write", default=None, metavar="PATH", help="write it to a file")
     return ap
@@ -165,8 +170,15 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"run": _cmd_run, "modes": _cmd_modes, "static": _cmd_static,
-             "validate": _cmd_validate, "study": _cmd_study, "keys": _cmd_keys}
+def _cmd_build_fmus(args: argparse.Namespace) -> int:
+    from .fmus import build_fmus_main
+
+    return build_fmus_main(args.args)
+
+
+_COMMANDS = {"build-fmus": _cmd_build_fmus, "run": _cmd_run, "modes": _cmd_modes,
+             "static": _cmd_static, "validate": _cmd_validate, "study": _cmd_study,
+             "keys": _cmd_keys}
 
 
 def main(argv: list[str] | None = None) -> int:
