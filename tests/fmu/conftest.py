@@ -1,0 +1,36 @@
+"""Fixtures of the FMU tests: the FMUs of ``small.toml``, built once per session into a
+temporary cache (orchestrator.fmus.ensure_fmus), and loading through orchestrator.fmi (whose
+import installs the exit-safety hook of DESIGN.md §5)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from orchestrator import fmi  # noqa: F401 - exit safety for every FMU loaded in this process
+from orchestrator import scenario as scn
+from orchestrator.fmus import ensure_fmus
+
+SMALL = Path(__file__).with_name("small.toml")
+
+
+@pytest.fixture(scope="session")
+def fmu_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("fmu_cache")
+
+
+@pytest.fixture(scope="session")
+def fmus(fmu_cache: Path) -> dict[str, Path]:
+    """{"Vehicle": path, "TrackBridge": path} built for tests/fmu/small.toml."""
+    return ensure_fmus(SMALL, fmu_cache)
+
+
+@pytest.fixture(scope="session")
+def small_text() -> str:
+    return SMALL.read_text(encoding="utf-8")
+
+
+@pytest.fixture(scope="session")
+def small_sections() -> dict:
+    return scn.load(SMALL)

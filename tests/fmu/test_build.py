@@ -1,0 +1,163 @@
+"""Building the FMUs: validity (fmpy validate), the model description, reproducibility,
+caching, bundling (the FMUs run without the host's packages) and build errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+from orchestrator import scenario as scn
+from orchestrator.fmus import FmuBuildError, build_fmus_main, ensure_fmus
+
+from ._support import run_script
+from .conftest import SMALL
+
+
+@pytest.mark.parametrize("name", ["Vehicle", "TrackBridge"])
+def test_fmpy_validate_reports_no_problems(fmus, name):
+    """`fmpy validate` (schema, names, ModelStructure, start values, units) is clean."""
+    res = subprocess.run([str(Path(sys.executable).with_name("fmpy")), "validate",
+                          str(fmus[name])], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "No problems found" in res.stdout
+    assert validate_fmu(str(fmus[name])) == []
+
+
+def test_model_description(fmus, small_text):
+    md = {k: read_model_description(str(p)) for k, p in fmus.items()}
+    v = {x.name: x for x in md["Vehicle"].modelVariables}
+    t = {x.name: x for x in md["TrackBridge"].modelVariables}
+    # interface of DESIGN.md §3, 4 wheelsets x 2 sides
+    for i in range(1, 5):
+        assert v[f"wheelset[{i}].x"].causality == "output" and v[f"wheelset[{i}].x"].unit == "m"
+        assert t[f"wheelset[{i}].x"].causality == "input"
+        for s in ("left", "right"):
+            for f in ("Fz", "Fy"):
+                assert v[f"wheelset[{i}].{s}.{f}"].causality == "output"
+                assert t[f"wheelset[{i}].{s}.{f}"].causality == "input"
+                assert v[f"wheelset[{i}].{s}.{f}"].unit == "N"
+            for k, unit in (("z", "m"), ("vz", "m/s"), ("y", "m"), ("vy", "m/s"),
+                            ("phi", "rad")):
+                assert v[f"wheelset[{i}].{s}.rail_{k}"].causality == "input"
+                assert t[f"wheelset[{i}].{s}.rail_{k}"].causality == "output"
+                assert t[f"wheelset[{i}].{s}.rail_{k}"].unit == unit
+    assert len([x for x in v.values() if x.causality == "input"]) == 40
+    assert len([x for x in t.values() if x.causality == "input"]) == 20
+    # monitors
+    for name in ("car[1].body.az", "car[1].bogie[2].ay", "wheelset[3].QP", "wheelset[4].dPP"):
+        assert v[name].causality == "output"
+    assert v["car[1].body.az"].unit == "m/s2"
+    for name, unit in (("bridge.span[1].mid.uz", "m"), ("bridge.span[1].mid.az", "m/s2"),
+                       ("slab.span[1].mid.uz", "m")):
+        assert t[name].causality == "output" and t[name].unit == unit
+    # outputs are calculated (lazy static state in initialization), not exact
+    assert all(x.initial == "calculated" for x in [*v.values(), *t.values()]
+               if x.causality == "output")
+    # parameters and their built defaults; the TOML text survives exactly (newlines)
+    assert v["scenario"].start == small_text == t["scenario"].start
+    assert float(v["speed"].start) == 50.0 and float(v["dt"].start) == 5e-4
+    assert int(t["n_cars"].start) == 1 and t["truncation"].start in ("false", False)
+    assert t["slab_element"].start == "double_beam"
+    assert float(t["slab_spacing"].start) == 0.1 and float(t["boundary_length"].start) == 40.0
+    for m in md.values():
+        assert float(m.defaultExperiment.stepSize) == 5e-4
+        assert float(m.defaultExperiment.stopTime) == pytest.approx(0.04)
+        assert m.coSimulation.canGetAndSetFMUstate and m.coSimulation.canSerializeFMUstate
+
+
+def test_build_is_reproducible_and_cached(fmus, tmp_path):
+    """Same sources and scenario → byte-identical FMUs; a second call reuses the cache."""
+    again = ensure_fmus(SMALL, tmp_path)
+    for name in fmus:
+        assert again[name].read_bytes() == fmus[name].read_bytes()
+    mtimes = {n: p.stat().st_mtime_ns for n, p in again.items()}
+    said = []
+    third = ensure_fmus(SMALL, tmp_path, log=said.append)
+    assert third == again and "reused" in said[0]
+    assert {n: p.stat().st_mtime_ns for n, p in third.items()} == mtimes
+    other = ensure_fmus(SMALL.read_text().replace("speed = 50.0", "speed = 40.0"), tmp_path)
+    assert other["Vehicle"].parent != again["Vehicle"].parent
+
+
+def test_bundle_layout(fmus):
+    """Each FMU carries its own, uniquely named copy of its model package and of the
+    scenario validator; no module named like the host's packages."""
+    for name, pkg in (("Vehicle", "ttbi_vehicle_"), ("TrackBridge", "ttbi_track_bridge_")):
+        with zipfile.ZipFile(fmus[name]) as zf:
+            names = zf.namelist()
+        tops = {n.split("/")[1] for n in names if n.startswith("resources/") and n.count("/") > 1}
+        assert tops == {"pythonfmu", next(t for t in tops if t.startswith(pkg))}
+        assert any(n.endswith("/_fmu/scenario.py") for n in names)
+        assert any(n.endswith("/_fmu/build.json") for n in names)
+        assert not any("/fmu_vehicle/" in n or "/orchestrator/" in n for n in names)
+
+
+def test_fmus_run_without_the_host_packages(fmus):
+    """In a process where orchestrator, fmu_vehicle and fmu_track_bridge cannot be imported,
+    both FMUs instantiate, initialize and step (they use what they bundle)."""
+    code = textwrap.dedent(f"""
+        import sys
+        for m in ("orchestrator", "fmu_vehicle", "fmu_track_bridge"):
+            sys.modules[m] = None          # any import of them fails
+        from fmpy import simulate_fmu
+        for p in ({str(fmus['Vehicle'])!r}, {str(fmus['TrackBridge'])!r}):
+            r = simulate_fmu(p, stop_time=0.005)
+            print(len(r), r.dtype.names[1])
+        """)
+    res = run_script(code)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["11", "wheelset[1].x", "11", "wheelset[1].left.rail_z"]
+
+
+def test_build_errors(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[simulation]\nspeed = -1\n")
+    with pytest.raises(scn.ScenarioError, match="simulation.speed"):
+        ensure_fmus(bad, tmp_path)
+    rigid_forces = SMALL.read_text().replace('type = "slab"', 'type = "rigid"').replace(
+        'model = "multibody"\nn_cars = 1', 'model = "moving_force"\naxle_positions = [0.0]\n'
+        'axle_loads = [1e5]').replace('slab_element = "double_beam"\nslab_element_length = 1.4'
+                                      '\nslab_lateral_divisions = 1\napproach_length = 10.0\n'
+                                      'exit_length = 10.0\n', '')
+    with pytest.raises(FmuBuildError, match="gives no FMU"):
+        ensure_fmus(rigid_forces, tmp_path)
+    assert build_fmus_main(["--scenario", str(bad), "--out", str(tmp_path), "--no-ssp"]) == 2
+    assert build_fmus_main(["--scenario", str(tmp_path / "missing.toml"), "--no-ssp",
+                            "--out", str(tmp_path)]) == 2
+
+
+def test_command_line_builds_both_fmus(fmus, fmu_cache, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = build_fmus_main(["--scenario", str(SMALL), "--out", str(out), "--no-ssp",
+                          "--cache", str(fmu_cache)])
+    assert rc == 0
+    for name in ("Vehicle", "TrackBridge"):
+        assert (out / f"{name}.fmu").read_bytes() == fmus[name].read_bytes()
+    assert "reused" in capsys.readouterr().out
+
+
+def test_two_builds_of_the_vehicle_fmu_in_one_process(fmus, small_text, tmp_path):
+    """A 1-car and a 2-car Vehicle.fmu (different builds, hence different package names)
+    instantiated side by side: each has its own variables and defaults (pythonfmu runs both
+    in one interpreter)."""
+    from ._support import opened
+
+    two = ensure_fmus(small_text.replace("n_cars = 1", "n_cars = 2").replace(
+        "exit_length = 10.0", "exit_length = 20.0"), tmp_path)["Vehicle"]
+    with opened(fmus["Vehicle"], "one") as a, opened(two, "two") as b:
+        assert len(a.names("input")) == 40 and len(b.names("input")) == 80
+        for s in (a, b):
+            s.do_step(0.0, 5e-4)
+        xa = a.get_real([f"wheelset[{i}].x" for i in range(1, 5)])
+        xb = b.get_real([f"wheelset[{i}].x" for i in range(1, 9)])
+        assert b.get_integer(["n_cars"]) == [2] and a.get_integer(["n_cars"]) == [1]
+    assert xa.tolist() == pytest.approx([25.025, 22.525, 7.525, 5.025])
+    assert xb[:4].tolist() == pytest.approx(xa.tolist())
+    assert xb[4:].tolist() == pytest.approx((xa - 25.0).tolist())      # car length 25 m
