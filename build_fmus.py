@@ -3,8 +3,7 @@
     python build_fmus.py [--scenario FILE] [--out DIR] [--ssp-scenario FILE | --no-ssp]
 
 Writes ``DIR/Vehicle.fmu`` and ``DIR/TrackBridge.fmu`` (default ``build/fmus/``) sized for
-the train of ``--scenario`` (default ``scenarios/quick_multibody.toml`` or
-``scenarios/quick.toml``, the first with a vehicle train) and ``DIR/TrainTrackBridge.ssp``
+the train of ``--scenario`` (default ``scenarios/quick.toml``) and ``DIR/TrainTrackBridge.ssp``
 for ``--ssp-scenario`` (default ``scenarios/paper.toml``). Builds are cached by a hash of the
 scenario text and the sources (``build/fmus/cache``); ``--force`` rebuilds. Same as
 ``ttbi build-fmus``; the work is done by :mod:`orchestrator.fmus`. Exit code 0 ok, 1 a build

@@ -26,7 +26,7 @@ def main() -> None:
     overrides = [f"simulation.dt={args.dt}", f"bridge.n_spans={args.spans}",
                  'train.name="HSLM-A1"', "simulation.speed=83.3333333333",
                  "output.plots=false"]
-    sc = scn.load(ROOT / "scenarios" / "quick.toml", overrides)
+    sc = scn.load(ROOT / "scenarios" / "hslm_a1.toml", overrides)
     t0 = time.perf_counter()
     model = TrackBridgeModel.from_params(sc)
     t_asm = time.perf_counter() - t0

@@ -1,6 +1,6 @@
 """Build, or reuse, the project's FMI 2.0 co-simulation FMUs for a scenario.
 
-    paths = ensure_fmus("scenarios/quick_multibody.toml")   # {"Vehicle": …, "TrackBridge": …}
+    paths = ensure_fmus("scenarios/quick.toml")   # {"Vehicle": …, "TrackBridge": …}
     build_fmus_main(["--scenario", FILE, "--out", DIR])   # ttbi build-fmus / build_fmus.py
 
 FMI 2.0 variables are fixed at build, so each build is for one scenario: its train sets the
@@ -66,7 +66,7 @@ SUPPORT = ("slave_base.py", "scenario.py", "keys_core.py", "keys_vehicle.py", "k
            "trains.py")
 VEHICLE_TRAINS = ("multibody", "sprung_mass", "moving_mass")
 TRACK_TYPES = ("slab", "none")
-DEFAULT_SCENARIOS = ("scenarios/quick_multibody.toml", "scenarios/quick.toml")
+DEFAULT_SCENARIOS = ("scenarios/quick.toml",)
 SSP_SCENARIO = "scenarios/paper.toml"
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
@@ -111,8 +111,8 @@ def scenario_text(scenario: str | os.PathLike) -> tuple[str, str]:
 
 
 def default_scenario() -> Path:
-    """The scenario the FMUs are built for by default: the first of
-    ``scenarios/quick_multibody.toml``, ``scenarios/quick.toml`` whose train is a vehicle."""
+    """The scenario the FMUs are built for by default: ``scenarios/quick.toml`` (its train
+    must be a vehicle)."""
     for name in DEFAULT_SCENARIOS:
         p = ROOT / name
         if p.is_file():
