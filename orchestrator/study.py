@@ -26,7 +26,8 @@ from .scenario import ScenarioError, validate
 QUANTITIES = (("rail_uz", "rail vertical displacement"),
               ("rail_az", "rail vertical acceleration"),
               ("bridge_uz", "bridge vertical displacement"),
-              ("bridge_az", "bridge vertical acceleration"))
+              ("bridge_az", "bridge vertical acceleration"),
+              ("wheel_Fz", "largest wheel–rail force"))
 
 
 def _variant(raw: dict, span: float, lb: float | None) -> dict:
@@ -50,7 +51,10 @@ def _maxima(out: Path, span_index: int, rail_x: float) -> dict[str, float]:
     pick = {"rail_uz": f"{rail}.uz", "rail_az": f"{rail}.az",
             "bridge_uz": f"bridge.span{span_index}.mid.uz",
             "bridge_az": f"bridge.span{span_index}.mid.az"}
-    return {k: float(np.max(np.abs(data[:, col[c]]))) for k, c in pick.items()}
+    out = {k: float(np.max(np.abs(data[:, col[c]]))) for k, c in pick.items()}
+    wheels = [i for n, i in col.items() if n.startswith("wheelset") and n.endswith(".Fz")]
+    out["wheel_Fz"] = float(np.max(data[:, wheels])) if wheels else float("nan")
+    return out
 
 
 def boundary_length_study(raw: dict, lbs: list[float], spans: list[float],
@@ -118,9 +122,9 @@ def plot_study(table: dict[str, Any], path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(9, 6.5), sharex=True)
+    fig, axes = plt.subplots(2, 2, figsize=(9, 6.5), sharex=True)   # the paper's four
     lbs = table["boundary_lengths"]
-    for ax, (q, title) in zip(axes.ravel(), QUANTITIES):
+    for ax, (q, title) in zip(axes.ravel(), QUANTITIES[:4]):
         for span, rows in table["spans"].items():
             ax.plot(lbs, [rows[f"{lb:g}"]["normalized"][q] for lb in lbs], "o-",
                     label=f"span {span} m")
