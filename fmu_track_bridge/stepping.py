@@ -559,7 +559,10 @@ class TrackBridgeStepper:
         x = np.asarray(x, float)
         key = (self._version, x.tobytes())
         if self._pred_cache is not None and self._pred_cache[0] == key:
-            return self._pred_cache[1]
+            p = self._pred_cache[1]
+            self._materialize()
+            self._enter(p.window)        # a rollback may have restored an older window
+            return p
         self._materialize()
         w = self._window_for(x)
         self._enter(w)

@@ -31,7 +31,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_scenario(p)
     p.add_argument("--out", default=None, help="output folder (default: out/<scenario name>)")
     p.add_argument("--method", default="monolithic", choices=["monolithic"],
-                   help="solution method (co-simulation: `ttbi cosim`, when available)")
+                   help="solution method (co-simulation through the FMUs: `ttbi cosim`)")
 
     p = sub.add_parser("modes", help="natural frequencies of the track–bridge model")
     _add_scenario(p)
@@ -53,6 +53,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--spans", type=float, nargs="+", default=[20.0, 32.6], metavar="M",
                    help="span lengths (m), default 20 32.6")
     p.add_argument("--out", default=None, help="output folder (default: out/study_<kind>)")
+
+    from .compare import add_compare_arguments
+    from .cosim import add_cosim_arguments
+
+    p = sub.add_parser("cosim", help="co-simulation of Vehicle.fmu and TrackBridge.fmu "
+                       "(fmpy master; builds the FMUs if needed)")
+    add_cosim_arguments(p)
+    p = sub.add_parser("compare", help="monolithic reference vs coupling schemes: "
+                       "errors, iterations, wall time (compare.md, compare.json, plots)")
+    add_compare_arguments(p)
 
     p = sub.add_parser("build-fmus", help="build Vehicle.fmu, TrackBridge.fmu and the SSP file",
                        add_help=False)
@@ -170,13 +180,26 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_cosim(args: argparse.Namespace) -> int:
+    from .cosim import cmd_cosim
+
+    return cmd_cosim(args)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import cmd_compare
+
+    return cmd_compare(args)
+
+
 def _cmd_build_fmus(args: argparse.Namespace) -> int:
     from .fmus import build_fmus_main
 
     return build_fmus_main(args.args)
 
 
-_COMMANDS = {"build-fmus": _cmd_build_fmus, "run": _cmd_run, "modes": _cmd_modes,
+_COMMANDS = {"build-fmus": _cmd_build_fmus, "cosim": _cmd_cosim, "compare": _cmd_compare,
+             "run": _cmd_run, "modes": _cmd_modes,
              "static": _cmd_static, "validate": _cmd_validate, "study": _cmd_study,
              "keys": _cmd_keys}
 

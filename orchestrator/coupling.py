@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 KINDS = ("jacobi", "gauss-seidel", "iterative")
-RELAXATIONS = ("constant", "aitken", "iqn-ils", "newton")
+RELAXATIONS = ("constant", "aitken", "iqn-ils", "iqn-imvj", "newton")
 
 
 class SchemeError(ValueError):
@@ -72,7 +72,7 @@ class SchemeSpec:
         if not tokens or tokens[0] not in KINDS:
             raise SchemeError(
                 f"unknown coupling scheme '{text}'; known: jacobi, gauss-seidel[:reverse|:A,B], "
-                "iterative[:constant[:ω]|:aitken|:iqn-ils|:newton][:reverse|:A,B][:jacobi]")
+                "iterative[:constant[:ω]|:aitken|:iqn-ils|:iqn-imvj|:newton][:reverse|:A,B][:jacobi]")
         kind, rest = tokens[0], tokens[1:]
         if kind == "jacobi":
             if rest:
@@ -338,6 +338,49 @@ class IQNILS(Relaxation):
         self._V, self._W, self._prev = [], [], None
 
 
+class IQNIMVJ(IQNILS):
+    """Interface quasi-Newton with a multi-vector inverse Jacobian (IQN-IMVJ).
+
+    Lindner, Mehl, Scheufele & Uekermann (2015), "A comparison of various quasi-Newton
+    schemes for partitioned fluid–structure interaction", Coupled Problems 2015. The inverse
+    Jacobian of the residual is kept as an explicit matrix from one macro step to the next:
+    in a step with current-step columns V, W (as in IQN-ILS, scaled by s),
+    J = J_prev + (W − J_prev V) V⁺ and x_{k+1} = x̃_k − J r_k; at the end of the step
+    J_prev ← J. The first iteration of a step is x̃_0 − J_prev r_0, a Newton-like step with
+    the previous step's Jacobian; this is what makes it converge in a few iterations when the
+    interface Jacobian changes slowly. Before the first columns: x_{k+1} = x_k + ω₀ r_k.
+    """
+
+    def __init__(self, omega0: float = 0.5, filter_eps: float = 1e-6) -> None:
+        super().__init__(omega0, reuse=0, filter_eps=filter_eps)
+        self._J: np.ndarray | None = None       # previous step's inverse Jacobian (scaled)
+        self._J_step: np.ndarray | None = None
+
+    def update(self, x: np.ndarray, g: np.ndarray, s: np.ndarray) -> np.ndarray:
+        self.observe(x, g, s)
+        r = (g - x) / s
+        J = self._J
+        if self._V:
+            V, W = qr_filter(np.column_stack(self._V[::-1]) / s[:, None],
+                             np.column_stack(self._W[::-1]) / s[:, None], self.filter_eps)
+            self.columns_used = V.shape[1]
+            if V.shape[1] > 0:
+                base = np.zeros((r.size, r.size)) if J is None else J
+                J = base + (W - base @ V) @ np.linalg.pinv(V)
+        else:
+            self.columns_used = 0
+        if J is None:
+            return x + self.omega0 * (g - x)
+        self._J_step = J
+        return g - s * (J @ r)
+
+    def end_step(self) -> None:
+        if self._J_step is not None:
+            self._J = self._J_step
+        self._J_step = None
+        self._V, self._W, self._prev = [], [], None
+
+
 def qr_filter(V: np.ndarray, W: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
     """QR2 filter of IQN-ILS: keep the columns (newest first) that add a direction.
 
@@ -345,22 +388,26 @@ def qr_filter(V: np.ndarray, W: np.ndarray, eps: float) -> tuple[np.ndarray, np.
     before it is smaller than ``eps`` times its norm (zero columns are dropped too), and all
     columns after the first n kept ones (n = interface size) are dropped.
     """
-    Q: list[np.ndarray] = []
+    n, m = V.shape
+    Q = np.empty((n, min(n, m)))
+    k = 0
     keep = []
-    for j in range(V.shape[1]):
-        if len(Q) == V.shape[0]:  # a full basis: older columns cannot add a direction
+    norms = np.linalg.norm(V, axis=0)
+    for j in range(m):
+        if k == n:  # a full basis: older columns cannot add a direction
             break
+        if norms[j] == 0.0:
+            continue
         v = V[:, j].copy()
-        norm = float(np.linalg.norm(v))
-        if norm == 0.0:
-            continue
-        for _ in range(2):  # modified Gram-Schmidt, repeated once for stability
-            for q in Q:
-                v -= (q @ v) * q
+        if k:
+            Qk = Q[:, :k]
+            v -= Qk @ (Qk.T @ v)  # classical Gram-Schmidt, repeated once for stability
+            v -= Qk @ (Qk.T @ v)
         rest = float(np.linalg.norm(v))
-        if rest < eps * norm:
+        if rest < eps * norms[j]:
             continue
-        Q.append(v / rest)
+        Q[:, k] = v / rest
+        k += 1
         keep.append(j)
     return V[:, keep], W[:, keep]
 
@@ -374,4 +421,6 @@ def make_relaxation(spec: SchemeSpec, *, reuse: int = 8, filter_eps: float = 1e-
         return AitkenRelaxation(spec.omega, omega_max=omega_max)
     if spec.relax == "iqn-ils":
         return IQNILS(spec.omega, reuse=reuse, filter_eps=filter_eps)
+    if spec.relax == "iqn-imvj":
+        return IQNIMVJ(spec.omega, filter_eps=filter_eps)
     return None

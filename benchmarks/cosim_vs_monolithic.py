@@ -1,0 +1,186 @@
+"""Co-simulation against the monolithic solver on the paper's case (issue 7, "Cost" and
+"Explicit schemes").
+
+Prints, from one run of this script:
+
+* the wall time of the monolithic run (model build + time loop, at the scenario's Newton
+  tolerance unless ``--reference-tol``);
+* for each converged iterative co-simulation (default ``iterative:iqn-ils`` and
+  ``iterative:aitken`` at ``--tol 1e-8``, H = dt, same truncation: the FMUs are built from
+  the same scenario): its wall time (stepping loop; and with FMU instantiation and the
+  coupled static initialization), the ratio to the monolithic run (target ≤ 1.5), the mean
+  and maximum iterations (FMU sweeps) per macro step, and its largest relative difference
+  from the monolithic run (wheel forces, bridge mid-span uz);
+* for each explicit scheme (default ``jacobi``, ``gauss-seidel``): the largest stable H,
+  found by doubling H from dt until a run is unstable (diverged, a wheel-force error above
+  half the peak force, or one growing tenfold: :func:`orchestrator.compare.stability`), and
+  where it became
+  unstable; then whether the first iterative scheme (``--beyond``) is stable at that H
+  (when it is above dt: at H = dt the iterative runs above answer it).
+
+Usage: ``python benchmarks/cosim_vs_monolithic.py [--scenario FILE] [--duration S]
+[--set K=V] [--tol 1e-8] [--json PATH]`` (``--duration`` shortens every run to S seconds of
+simulated time; the full paper case takes about a minute monolithically and much longer
+co-simulated). Timings are wall-clock and noisy on a shared machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from orchestrator import scenario as scn  # noqa: E402
+from orchestrator.compare import (  # noqa: E402
+    compare_overrides,
+    error_metrics,
+    quantity_channels,
+    stability,
+)
+from orchestrator.cosim import run_cosim  # noqa: E402
+from orchestrator.monolithic import run_monolithic  # noqa: E402
+from orchestrator.results import read_results  # noqa: E402
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+
+
+def _cosim(args: argparse.Namespace, ov: list[str], scheme: str, H: float, out: Path,
+           ref: tuple, channels: dict, dt: float) -> dict[str, Any]:
+    """One co-simulation run with its errors against the reference and its verdict."""
+    s = run_cosim(args.scenario, ov, scheme, H=H, tol=args.tol, max_iter=args.max_iter,
+                  out_dir=out, fmu_cache=args.fmu_cache, plots=False, check=False)
+    metrics, _, _, growth = error_metrics(ref, read_results(out / "results.csv"), dt, channels)
+    stable, reason = stability(s, metrics, growth)
+    return {"scheme": scheme, "H": H, "H_over_dt": int(round(H / dt)), "status": s["status"],
+            "stable": stable, "reason": reason, "loop_time_s": s.get("loop_time_s") or 0.0,
+            "setup_time_s": (s.get("init_time_s") or 0.0) + (s.get("static_init_time_s")
+                                                               or 0.0),
+            "mean_iterations": s.get("mean_iterations"),
+            "max_iterations": s.get("max_iterations"), "steps_done": s.get("steps_done"),
+            "errors": metrics, "error_growth": growth[0]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenario", default=str(SCENARIO), help="scenario (default paper.toml)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="simulated time of every run (s; default: the scenario's)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[],
+                    metavar="SECTION.KEY=VALUE", help="scenario override, repeatable")
+    ap.add_argument("--tol", type=float, default=1e-8, help="iterative tolerance (1e-8)")
+    ap.add_argument("--max-iter", type=int, default=50, help="sweeps per step at most (50)")
+    ap.add_argument("--iterative", default="iterative:iqn-ils,iterative:aitken",
+                    help="iterative schemes timed at H = dt (comma-separated)")
+    ap.add_argument("--explicit", default="jacobi,gauss-seidel",
+                    help="explicit schemes whose largest stable H is searched")
+    ap.add_argument("--max-doublings", type=int, default=6,
+                    help="H = dt·2^k up to k = this (default 6: 64 dt)")
+    ap.add_argument("--beyond", default=None,
+                    help="iterative scheme run at the H where an explicit one failed "
+                         "(default: the first of --iterative; 'none' to skip)")
+    ap.add_argument("--reference-tol", type=float, default=None,
+                    help="Newton tolerance of the monolithic run (default: the scenario's)")
+    ap.add_argument("--out", default=None, help="folder of the runs (default: temporary)")
+    ap.add_argument("--fmu-cache", default=None, help="FMU build cache")
+    ap.add_argument("--json", default=None, metavar="PATH", help="also write the numbers")
+    args = ap.parse_args(argv)
+
+    user = list(args.overrides)
+    if args.duration is not None:
+        user.append(f"simulation.duration={args.duration!r}")
+    ov, sc, span, rail_x = compare_overrides(args.scenario, user)
+    dt = float(sc["simulation"]["dt"])
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="cosim_bench_"))
+    out.mkdir(parents=True, exist_ok=True)
+
+    ref_ov = list(ov) + ([f"solver.tolerance={args.reference_tol!r}"]
+                         if args.reference_tol is not None else [])
+    ref_sc = scn.load(args.scenario, ref_ov)
+    mono = run_monolithic(ref_sc, out / "monolithic", args.scenario)
+    ref = read_results(out / "monolithic" / "results.csv")
+    channels = quantity_channels(ref[0], span, rail_x)
+    m_loop, m_total = mono["loop_time_s"], mono["loop_time_s"] + mono["build_time_s"]
+    print(f"scenario {args.scenario} {' '.join(user)}: {mono['steps']} steps of {dt:g} s, "
+          f"{mono['dofs']} DOFs, truncation {'on' if sc['truncation']['enabled'] else 'off'}")
+    print(f"monolithic (Newton tol {mono['tolerance']:g}): time loop {m_loop:.2f} s "
+          f"({1e3 * mono['time_per_step_s']:.2f} ms/step, {mono['newton_iterations_mean']:.2f} "
+          f"Newton its/step), build {mono['build_time_s']:.2f} s, total {m_total:.2f} s")
+
+    record: dict[str, Any] = {"scenario": args.scenario, "overrides": user, "dt": dt,
+                              "monolithic": {"loop_time_s": m_loop, "total_time_s": m_total,
+                                             "tolerance": mono["tolerance"]},
+                              "iterative": [], "explicit": [], "beyond": []}
+    iterative = [s for s in args.iterative.split(",") if s]
+    print(f"\nconverged iterative co-simulation, H = dt, tol {args.tol:g}:")
+    print(f"{'scheme':<22} {'loop (s)':>9} {'ratio':>6} {'+setup (s)':>10} {'total ratio':>11} "
+          f"{'its mean':>8} {'max':>4}  {'max rel. diff Fz / uz':>22}")
+    print("(ratio: stepping time per step against the monolithic time loop's; total ratio: "
+          "with FMU set-up and static initialization against build + loop, finished runs)")
+    for scheme in iterative:
+        r = _cosim(args, ov, scheme, dt, out / scheme.replace(":", "_"), ref, channels, dt)
+        done = r["steps_done"] or 0
+        # per simulated step, so that a run that stopped early still gives the rate
+        r["ratio"] = (r["loop_time_s"] / done) / (m_loop / mono["steps"]) if done else None
+        r["total_ratio"] = (r["loop_time_s"] + r["setup_time_s"]) / m_total \
+            if done == mono["steps"] else None
+        record["iterative"].append(r)
+        e = r["errors"]
+        ratio = f"{r['ratio']:.2f}" if r["ratio"] is not None else "–"
+        total = f"{r['total_ratio']:.2f}" if r["total_ratio"] is not None else "–"
+        print(f"{scheme:<22} {r['loop_time_s']:>9.2f} {ratio:>6} "
+              f"{r['setup_time_s']:>10.2f} {total:>11} "
+              f"{r['mean_iterations'] or 0:>8.2f} {r['max_iterations'] or 0:>4}  "
+              f"{e['wheel_force']['max_rel'] or 0:>10.2e} / {e['bridge_uz']['max_rel'] or 0:.2e}"
+              + ("" if r["stable"] else f"  UNSTABLE: {r['reason']}"))
+
+    print(f"\nexplicit schemes, H doubled from dt (up to {2 ** args.max_doublings} dt):")
+    failed_at: list[float] = []
+    for scheme in [s for s in args.explicit.split(",") if s]:
+        largest, where = None, None
+        for k in range(args.max_doublings + 1):
+            H = dt * 2 ** k
+            r = _cosim(args, ov, scheme, H, out / f"{scheme}_{2 ** k}dt", ref, channels, dt)
+            record["explicit"].append(r)
+            print(f"  {scheme:<14} H = {2 ** k:>3} dt: {'stable' if r['stable'] else 'UNSTABLE'}"
+                  f"  Fz max rel {r['errors']['wheel_force']['max_rel'] or 0:.3g}, "
+                  f"uz {r['errors']['bridge_uz']['max_rel'] or 0:.3g}, error growth "
+                  f"{r['error_growth'] if r['error_growth'] is not None else float('nan'):.3g}"
+                  + ("" if r["stable"] else f" ({r['reason'][:110]})"))
+            if not r["stable"]:
+                where = H
+                break
+            largest = H
+        record.setdefault("largest_stable_H", {})[scheme] = largest
+        if where is not None:
+            failed_at.append(where)
+        print(f"  -> {scheme}: largest stable H = "
+              + (f"{largest:g} s ({int(round(largest / dt))} dt)" if largest else "none")
+              + (f"; unstable at H = {where:g} s ({int(round(where / dt))} dt)"
+                 if where else f"; stable up to {2 ** args.max_doublings} dt"))
+
+    beyond = args.beyond or (iterative[0] if iterative else "none")
+    failed_at = [H for H in failed_at if H > 1.5 * dt]   # H = dt: the runs above
+    if beyond != "none" and failed_at:
+        print(f"\n{beyond} where the explicit schemes failed:")
+        for H in sorted(set(failed_at)):
+            r = _cosim(args, ov, beyond, H, out / f"beyond_{int(round(H / dt))}dt", ref,
+                       channels, dt)
+            record["beyond"].append(r)
+            print(f"  H = {int(round(H / dt))} dt: {'stable' if r['stable'] else 'UNSTABLE'}, "
+                  f"its {r['mean_iterations'] or 0:.2f}, Fz max rel "
+                  f"{r['errors']['wheel_force']['max_rel'] or 0:.3g}, error growth "
+                  f"{r['error_growth'] if r['error_growth'] is not None else float('nan'):.3g}"
+                  + ("" if r["stable"] else f" ({r['reason'][:110]})"))
+    if args.json:
+        Path(args.json).write_text(json.dumps(record, indent=1, default=str), encoding="utf-8")
+    print(f"\nruns in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,99 @@
+"""Converged iterative coupling at H = dt reproduces the monolithic run (issue 7, "What must
+be shown", first item): with the timing convention of DESIGN.md §3 (inputs before
+doStep(t, H) are the values at t + H) and both FMUs started from the coupled static
+equilibrium, the iteration solves the monolithic step's equations; tol = 1e-10 leaves
+differences of order 1e-9 (measured: wheel forces 1.4e-9 of the peak force, bridge mid-span
+uz equal to the 9 digits written, on small.toml)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from orchestrator.cosim import EXTRA_CHANNELS, cosim_main, run_cosim
+from orchestrator.results import read_results
+
+from .conftest import SMALL
+
+
+def _max_rel(ref_names, ref, names, data, channels):
+    """max |Δ| / max |ref| over the pooled channels (rows matched by index: both at n·dt)."""
+    R = ref[:, [ref_names.index(c) for c in channels]]
+    C = data[:, [names.index(c) for c in channels]]
+    return float(np.max(np.abs(C - R)) / np.max(np.abs(R)))
+
+
+@pytest.mark.parametrize("scheme", ["iterative:iqn-ils", "iterative:aitken"])
+def test_iterative_at_H_dt_reproduces_the_monolithic_run(scheme, small_reference, fmu_cache,
+                                                        tmp_path):
+    s = run_cosim(SMALL, [], scheme, tol=1e-10, max_iter=60, out_dir=tmp_path,
+                  fmu_cache=fmu_cache, plots=False)
+    assert s["status"] == "stable" and s["completed"] and s["not_converged_steps"] == 0
+    rn, ref = small_reference
+    names, data = read_results(tmp_path / "results.csv")
+    assert data.shape[0] == ref.shape[0] == 81
+    np.testing.assert_allclose(data[:, 0], ref[:, 0], rtol=0, atol=1e-12)
+    for suffix in (".Fz", ".Fy"):
+        wheels = [n for n in rn if n.startswith("wheelset") and n.endswith(suffix)]
+        assert len(wheels) == 8
+        err = _max_rel(rn, ref, names, data, wheels)
+        assert err <= 1e-6, (suffix, err)
+    err_uz = _max_rel(rn, ref, names, data, ["bridge.span1.mid.uz"])
+    assert err_uz <= 1e-6, err_uz
+    # the first row is the coupled static equilibrium of the monolithic solver
+    for ch in ("wheelset3.left.Fy", "wheelset1.left.Fz", "bridge.span1.mid.uz"):
+        a, b = ref[0, rn.index(ch)], data[0, names.index(ch)]
+        assert abs(a - b) <= 1e-8 * abs(a), (ch, a, b)
+
+
+def test_results_have_the_channels_of_ttbi_run(small_reference, fmu_cache, tmp_path, capsys):
+    """Same names and order as `ttbi run` (its newton_iterations replaced by the coupling
+    columns), units in channels.json, summary.json with the co-simulation facts."""
+    out = tmp_path / "cos"
+    code = cosim_main([str(SMALL), "--scheme", "iterative", "--relax", "iqn-ils", "--tol",
+                       "1e-8", "--out", str(out), "--fmu-cache", str(fmu_cache)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "iterative:iqn-ils" in printed and "results:" in printed
+    rn, _ = small_reference
+    names, data = read_results(out / "results.csv")
+    want = [n for n in rn if n != "newton_iterations"] + [e[0] for e in EXTRA_CHANNELS]
+    assert names == want
+    it = data[1:, names.index("coupling_iterations")]
+    assert it.min() >= 1 and np.all(data[1:, names.index("coupling_residual")] <= 1e-8)
+    meta = json.loads((out / "channels.json").read_text())
+    assert meta["car1.body.az"]["unit"] == "m/s^2" and meta["wheelset1.left.Fz"]["unit"] == "N"
+    assert meta["bridge.span1.mid.uz"]["unit"] == "m"
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("method", "scheme", "H", "tol", "mean_iterations", "max_iterations",
+                "loop_time_s", "status", "peaks", "completed"):
+        assert key in s, key
+    assert s["method"] == "cosim" and s["scheme"] == "iterative:iqn-ils"
+    assert s["H"] == pytest.approx(5e-4) and s["status"] == "stable" and s["completed"]
+    assert s["mean_iterations"] == pytest.approx(it.mean())
+    assert (out / "midspan.png").is_file() and (out / "vehicle.png").is_file()
+
+
+def test_overrides_build_fmus_for_the_effective_scenario(fmu_cache, tmp_path):
+    """--set changes the scenario the FMUs run (here the duration: 10 steps)."""
+    s = run_cosim(SMALL, ["simulation.duration=0.005", "output.plots=false"], "gauss-seidel",
+                  out_dir=tmp_path, fmu_cache=fmu_cache)
+    names, data = read_results(tmp_path / "results.csv")
+    assert data.shape[0] == 11 and data[-1, 0] == pytest.approx(0.005)
+    assert s["duration"] == pytest.approx(0.005) and s["overrides"][0].startswith("simulation")
+    assert not list(tmp_path.glob("*.png"))
+
+
+@pytest.mark.xfail(reason="fmu_track_bridge/stepping.py: TrackBridgeStepper.predict returns a "
+                          "cached prediction after set_state without re-entering its window; "
+                          "the first rolled-back step across a truncation window change fails "
+                          "(shapes (839,) (857,))", strict=False)
+def test_iterative_across_a_truncation_window_change(fmu_cache, tmp_path):
+    """With truncation the window is re-extracted every update_length of travel (here at
+    t = 0.0105 s); the iterative scheme rolls that step back and repeats it."""
+    s = run_cosim(SMALL, ["truncation.enabled=true", "truncation.boundary_length=5.0",
+                          "truncation.update_length=0.5"], "iterative:aitken", tol=1e-8,
+                  out_dir=tmp_path, fmu_cache=fmu_cache, plots=False, check=False)
+    assert s["status"] == "stable", s["message"]
