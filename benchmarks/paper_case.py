@@ -10,7 +10,7 @@ Prints, from one run of this script:
 * with ``--spans10``: the same truncated run on 10 spans, per-step time against 3 spans
   (cost should grow with the train, not the bridge).
 
-Usage: ``python benchmarks/paper_case.py [--duration S] [--skip-full] [--spans10]``
+Usage: ``python benchmarks/paper_case.py [--duration S] [--skip-full] [--spans10] [--set K=V]``
 (``--duration`` shortens every run to S seconds of simulated time).
 """
 
@@ -113,8 +113,11 @@ def main() -> None:
                     help="simulated time of every run (default: the whole passage)")
     ap.add_argument("--skip-full", action="store_true", help="skip the untruncated run")
     ap.add_argument("--spans10", action="store_true", help="also run 10 spans")
+    ap.add_argument("--set", dest="overrides", action="append", default=[],
+                    metavar="SECTION.KEY=VALUE",
+                    help="scenario override for every run, e.g. truncation.boundary_length=10")
     args = ap.parse_args()
-    common = ["output.rail_x=[149.0]"]            # rail at the middle of span 2
+    common = ["output.rail_x=[149.0]", *args.overrides]   # rail at the middle of span 2
     if args.duration is not None:
         common.append(f"simulation.duration={args.duration}")
     with tempfile.TemporaryDirectory():

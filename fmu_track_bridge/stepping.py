@@ -116,11 +116,16 @@ class _Window:
         self._static = None
         self.W = None             # monitor matrix on the window's DOFs (built when needed)
         self.K_rows = None        # K rows of the window's DOFs (for the holding load)
-        # compliance columns, stored on the contact DOFs of the window only
-        rows = self.pos[s.contact_dofs]
+        # compliance columns, stored on the contact DOFs and the monitored DOFs of the window
+        # only (monitors of a lazily committed step then need no solve)
+        mon = np.unique(s.W.indices)
+        rows = self.pos[np.union1d(s.contact_dofs, mon)]
         self.rows = rows[rows >= 0]
+        mpos = self.pos[mon]
+        self.mon_dofs = mpos[mpos >= 0]                 # window positions of monitored DOFs
         self.row_of = np.full(self.dofs.size, -1, dtype=np.int64)
         self.row_of[self.rows] = np.arange(self.rows.size)
+        self.mon_rows = None                            # rows of X of mon_dofs (on demand)
         self.cols: dict[int, int] = {}
         self.X = np.zeros((self.rows.size, 64))
         self.col_of = np.full(self.dofs.size, -1, dtype=np.int64)
@@ -200,6 +205,7 @@ class _Contacts:
     W: np.ndarray
     load: np.ndarray
     LW: np.ndarray
+    cols: np.ndarray | None = None      # columns of the load DOFs in the window's X
 
     def fields(self, u: np.ndarray) -> np.ndarray:
         """The 5 fields at every contact, (5, nc), of a window vector u."""
@@ -581,6 +587,7 @@ class TrackBridgeStepper:
         used = np.any(ct.LW != 0.0, axis=1)
         cols = np.zeros(ct.load.shape, dtype=np.int64)
         cols[used] = w.columns(ct.load[used])
+        ct.cols = cols
         rr = np.maximum(w.row_of[ct.rows], 0)
         R, P = rr.shape[1], cols.shape[1]
         T = w.X[rr.reshape(-1)[:, None], cols.reshape(-1)[None, :]]      # (nc·R, nc·P)
@@ -687,7 +694,11 @@ class TrackBridgeStepper:
         return [(c.name, c.unit, c.description) for c in self.channels_]
 
     def monitor_vector(self) -> np.ndarray:
-        """Monitor values at the committed state, in ``channels()`` order."""
+        """Monitor values at the committed state, in ``channels()`` order (a lazily
+        committed step is evaluated on the monitored DOFs only, from the cached columns)."""
+        w = self.window
+        if self._lazy is not None and self._lazy[0].contacts.cols is not None:
+            return self._lazy_monitors()
         self._materialize()
         w = self.window
         if w is None:
@@ -695,6 +706,19 @@ class TrackBridgeStepper:
         if w.W is None:
             w.W = self.W[:, w.dofs].tocsr()
         return np.where(self.is_acc, w.W @ self._aw, w.W @ self._uw + self._mon_hold)
+
+    def _lazy_monitors(self) -> np.ndarray:
+        p, F = self._lazy
+        w, ct = p.window, p.contacts
+        if w.mon_rows is None:
+            w.mon_rows = w.row_of[w.mon_dofs]
+            w.W_mon = self.W[:, w.dofs[w.mon_dofs]].tocsr()
+        f = np.einsum("cFp,cF->cp", ct.LW, F.reshape(-1, 2))         # (nc, P) DOF loads
+        m = w.mon_dofs
+        u1 = p.u_free[m] + w.X[w.mon_rows][:, ct.cols.ravel()] @ f.ravel()
+        c = self.c
+        a1 = c["a0"] * (u1 - self._uw[m]) - c["a2"] * self._vw[m] - c["a3"] * self._aw[m]
+        return np.where(self.is_acc, w.W_mon @ a1, w.W_mon @ u1 + self._mon_hold)
 
     def monitors(self) -> dict[str, float]:
         return dict(zip([c.name for c in self.channels_], self.monitor_vector().tolist()))

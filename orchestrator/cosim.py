@@ -277,14 +277,15 @@ def check_scheme(scheme: str, components: Sequence[str] = (VEHICLE, TRACK)) -> c
         msg = str(exc)
         if msg.startswith("order "):    # a misspelt option reads as an FMU order
             msg = (f"'{scheme}': {msg} (known: jacobi, gauss-seidel[:reverse|:A,B], iterative"
-                   "[:constant[:ω]|:aitken|:iqn-ils|:newton][:reverse|:A,B][:jacobi])")
+                   "[:constant[:ω]|:aitken|:iqn-ils|:iqn-imvj|:newton][:reverse|:A,B][:jacobi])")
         raise CosimError(msg) from None
     return spec
 
 
 def scheme_with_relax(scheme: str, relax: str | None) -> str:
     """``--scheme iterative --relax aitken`` → ``iterative:aitken`` (``relax`` is one of
-    ``constant[:ω]``, ``aitken``, ``iqn-ils``, ``newton``; only with an iterative scheme)."""
+    ``constant[:ω]``, ``aitken``, ``iqn-ils``, ``iqn-imvj``, ``newton``; only with an
+    iterative scheme)."""
     if not relax:
         return scheme
     if not scheme.strip().lower().startswith("iterative"):
@@ -612,11 +613,11 @@ def add_cosim_arguments(p: argparse.ArgumentParser) -> None:
                    help="override a scenario value (TOML syntax), repeatable")
     p.add_argument("--scheme", default="iterative:iqn-ils",
                    help="coupling scheme: jacobi, gauss-seidel[:reverse], iterative[:constant"
-                        "[:ω]|:aitken|:iqn-ils|:newton][:reverse][:jacobi] (default "
+                        "[:ω]|:aitken|:iqn-ils|:iqn-imvj|:newton][:reverse][:jacobi] (default "
                         "iterative:iqn-ils)")
     p.add_argument("--relax", default=None, metavar="KIND",
                    help="relaxation of --scheme iterative: constant[:ω], aitken, iqn-ils, "
-                        "newton (same as --scheme iterative:KIND)")
+                        "iqn-imvj, newton (same as --scheme iterative:KIND)")
     p.add_argument("--H", type=float, default=None, metavar="S",
                    help="macro step (s), a multiple of simulation.dt (default dt)")
     p.add_argument("--tol", type=float, default=1e-8,

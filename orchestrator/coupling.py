@@ -389,26 +389,16 @@ def qr_filter(V: np.ndarray, W: np.ndarray, eps: float) -> tuple[np.ndarray, np.
     columns after the first n kept ones (n = interface size) are dropped.
     """
     n, m = V.shape
-    Q = np.empty((n, min(n, m)))
-    k = 0
-    keep = []
     norms = np.linalg.norm(V, axis=0)
-    for j in range(m):
-        if k == n:  # a full basis: older columns cannot add a direction
+    keep = np.flatnonzero(norms > 0.0)
+    while keep.size:
+        if keep.size > n:                 # more columns than the interface has directions
+            keep = keep[:n]
+        R = np.linalg.qr(V[:, keep], mode="r")
+        bad = np.flatnonzero(np.abs(np.diag(R)) < eps * norms[keep])
+        if not bad.size:
             break
-        if norms[j] == 0.0:
-            continue
-        v = V[:, j].copy()
-        if k:
-            Qk = Q[:, :k]
-            v -= Qk @ (Qk.T @ v)  # classical Gram-Schmidt, repeated once for stability
-            v -= Qk @ (Qk.T @ v)
-        rest = float(np.linalg.norm(v))
-        if rest < eps * norms[j]:
-            continue
-        Q[:, k] = v / rest
-        k += 1
-        keep.append(j)
+        keep = np.delete(keep, bad[0])    # the newest column that adds no direction
     return V[:, keep], W[:, keep]
 
 

@@ -86,10 +86,6 @@ def test_overrides_build_fmus_for_the_effective_scenario(fmu_cache, tmp_path):
     assert not list(tmp_path.glob("*.png"))
 
 
-@pytest.mark.xfail(reason="fmu_track_bridge/stepping.py: TrackBridgeStepper.predict returns a "
-                          "cached prediction after set_state without re-entering its window; "
-                          "the first rolled-back step across a truncation window change fails "
-                          "(shapes (839,) (857,))", strict=False)
 def test_iterative_across_a_truncation_window_change(fmu_cache, tmp_path):
     """With truncation the window is re-extracted every update_length of travel (here at
     t = 0.0105 s); the iterative scheme rolls that step back and repeats it."""
