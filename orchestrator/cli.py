@@ -92,20 +92,36 @@ def _print_summary(summary: dict, out: Path, plot: Path | None) -> None:
         print(f"plots:   {plot}")
 
 
+class _Failed(Exception):
+    """A command that has printed why it failed; carries the exit code."""
+
+    def __init__(self, code: int) -> None:
+        super().__init__(code)
+        self.code = code
+
+
+def _guarded(out: Path, work):
+    """``work()``, with a failed run (exit 3) or an interrupt (130) reported and turned into
+    :class:`_Failed`; the results computed so far stay in ``out``."""
+    from .run import RunError
+
+    try:
+        return work()
+    except RunError as exc:
+        print(f"error: run failed: {exc}; results so far are in {out}", file=sys.stderr)
+        raise _Failed(3) from None
+    except KeyboardInterrupt:
+        print(f"interrupted; results so far are in {out}", file=sys.stderr)
+        raise _Failed(130) from None
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .plots import plot_histories, plot_vehicle
-    from .run import RunError, run
+    from .run import run
 
     sc = scn.load(args.scenario, args.overrides)
     out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
-    try:
-        summary = run(sc, out, scenario_path=str(args.scenario))
-    except RunError as exc:
-        print(f"error: run failed: {exc}; results so far are in {out}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt:
-        print(f"interrupted; results so far are in {out}", file=sys.stderr)
-        return 130
+    summary = _guarded(out, lambda: run(sc, out, scenario_path=str(args.scenario)))
     plot = None
     if sc["output"]["plots"]:
         if summary["method"] == "rigid_track":
@@ -161,20 +177,13 @@ def _cmd_keys(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from .run import RunError
     from .study import boundary_length_study, render_table
 
     raw = scn.apply_overrides(scn.read_toml(args.scenario), args.overrides)
     scn.validate(raw)
     out = Path(args.out) if args.out else Path("out") / "study_boundary_length"
-    try:
-        table = boundary_length_study(raw, args.lb, args.spans, out, str(args.scenario))
-    except RunError as exc:
-        print(f"error: run failed: {exc}; results so far are in {out}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt:
-        print(f"interrupted; results so far are in {out}", file=sys.stderr)
-        return 130
+    table = _guarded(out, lambda: boundary_length_study(raw, args.lb, args.spans, out,
+                                                        str(args.scenario)))
     print(render_table(table))
     print(f"table: {out / 'boundary_length.md'}  plot: {out / 'boundary_length.png'}")
     return 0
@@ -213,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:
     except scn.ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except _Failed as exc:
+        return exc.code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -34,7 +34,7 @@ from fmu_track_bridge.stepping import TrackBridgeStepper
 from fmu_vehicle import make_vehicle
 
 from .results import ResultWriter
-from .run import RunError, _progress, load_irregularity, step_count
+from .run import RunError, _progress, _unit, load_irregularity, step_count
 from .scenario import ScenarioError
 
 
@@ -183,17 +183,6 @@ class MonolithicSolver:
         veh = self.vehicle.monitors()
         return np.concatenate([self.track.monitor_vector(),
                                np.fromiter(veh.values(), float, len(veh)), [iterations]])
-
-
-def _unit(channel: str) -> str:
-    last = channel.rsplit(".", 1)[-1]
-    if last in ("az", "ay", "ax"):
-        return "m/s^2"
-    if last.startswith("F"):
-        return "N"
-    if last in ("x", "uz", "uy"):
-        return "m"
-    return "-"
 
 
 def monolithic_duration(sc: dict, solver: MonolithicSolver) -> float:
