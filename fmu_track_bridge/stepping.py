@@ -674,16 +674,6 @@ class TrackBridgeStepper:
         self._pending = None
         return self.rail_outputs()
 
-    def static_solution(self, x: np.ndarray, Fz: np.ndarray, Fy: np.ndarray) -> np.ndarray:
-        """Static displacement (full DOF vector) under the forces at x, on the window."""
-        x = np.asarray(x, float)
-        F = np.stack([np.asarray(Fz, float), np.asarray(Fy, float)], axis=-1)
-        w = self._window_for(x)
-        f = self._contact_tables(w, x).load_vector(F.reshape(-1, 2), w.dofs.size)
-        u = np.zeros(self.n)
-        u[w.dofs] = w.static_factor().solve(f)
-        return u
-
     # ------------------------------------------------------------------ outputs
     def rail_outputs(self) -> dict[str, np.ndarray]:
         """Rail outputs (RAIL_KEYS, arrays (nw, 2)) at the committed state."""

@@ -13,7 +13,8 @@ Per step t → t+dt (both subsystems use the same dt, γ, β):
    derivative through the vehicle step. This is Newton on the coupled equations (paper
    Eq. 25) with the linear track eliminated exactly and the vehicle eliminated by its own
    Newton solve; the iteration stops when max|R| < ``solver.tolerance`` × static wheel load.
-   J_v is refreshed when the convergence slows (quasi-Newton otherwise);
+   J_v is evaluated at the predictor of every step (quadratic extrapolation of the forces)
+   and again within the step if the convergence slows;
 3. the track–bridge's end-of-step state under the converged forces (one more solve).
 
 The initial state is the coupled static equilibrium: train at rest on the rails under
@@ -63,7 +64,6 @@ class MonolithicSolver:
         self.stats = StepStats()
         self._J: np.ndarray | None = None
         self._J_ok = False
-        self.jac_every_step = True
         self._F_hist: list[np.ndarray] = []
         self.n = 0
 
@@ -128,7 +128,7 @@ class MonolithicSolver:
         F[..., 0] = np.maximum(F[..., 0], 0.0)                # no tension predicted
         res_prev = np.inf
         for it in range(1, self.max_iter + 1):
-            want_jac = self._J is None or not self._J_ok or (it == 1 and self.jac_every_step)
+            want_jac = it == 1 or not self._J_ok      # fresh at the predictor, or when slow
             out = veh.trial_step(self.dt, p.rail(F), jacobian=want_jac)
             self.stats.vehicle_calls += 1
             Fv = np.stack([out.Fz, out.Fy], axis=-1)
