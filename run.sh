@@ -9,4 +9,5 @@ cd "$(dirname "$0")"
 scripts/setup-venv
 scenario=${1:-scenarios/quick.toml}
 [ $# -gt 0 ] && shift
-exec .venv/bin/ttbi compare "$scenario" "$@"
+exec .venv/bin/ttbi compare "$scenario" \
+    --schemes jacobi,gauss-seidel,iterative:aitken:reverse,iterative:iqn-imvj:reverse "$@"

@@ -74,7 +74,11 @@ from .cosim import (
 )
 from .results import read_results
 
-DEFAULT_SCHEMES = ("jacobi", "gauss-seidel", "iterative:aitken", "iterative:iqn-ils")
+#: the explicit schemes, and the iterative ones iterating on the forces (track–bridge first),
+#: which converge in the fewest sweeps on the slab track (quick scenario, whole crossing, tol
+#: 1e-8, extrapolation 1: iqn-imvj 5.2, aitken 6.1, iqn-ils 11.9 sweeps per step)
+DEFAULT_SCHEMES = ("jacobi", "gauss-seidel", "iterative:aitken:reverse",
+                   "iterative:iqn-ils:reverse", "iterative:iqn-imvj:reverse")
 #: quantity key → (label, unit)
 QUANTITIES: dict[str, tuple[str, str]] = {
     "wheel_force": ("wheel–rail force Fz (all wheels)", "N"),
@@ -536,9 +540,9 @@ def add_compare_arguments(p: argparse.ArgumentParser) -> None:
                    help="relative interface residual of the iterative schemes (default 1e-8)")
     p.add_argument("--max-iter", type=int, default=50,
                    help="sweeps per macro step at most (default 50)")
-    p.add_argument("--extrapolation", type=int, nargs="+", default=[0], choices=[0, 1, 2],
+    p.add_argument("--extrapolation", type=int, nargs="+", default=[1], choices=[0, 1, 2],
                    help="input extrapolation order(s); every scheme runs with each "
-                        "(default 0)")
+                        "(default 1)")
     p.add_argument("--on-nonconvergence", default="stop", choices=["stop", "warn"],
                    help="an iterative step that does not converge: stop that run "
                         "(default, counted unstable) or accept and warn")

@@ -436,8 +436,9 @@ def default_floors(sections: Mapping[str, Any]) -> dict[str, float]:
 
 
 def run_cosim(scenario_path: str | Path, overrides: Sequence[str] = (),
-              scheme: str = "iterative:iqn-ils", *, H: float | None = None, tol: float = 1e-8,
-              max_iter: int = 50, extrapolation: int = 0, on_nonconvergence: str = "stop",
+              scheme: str = "iterative:iqn-imvj:reverse", *, H: float | None = None,
+              tol: float = 1e-8, max_iter: int = 50, extrapolation: int = 1,
+              on_nonconvergence: str = "stop",
               out_dir: str | Path | None = None, fmus: str | Path | Mapping | None = None,
               fmu_cache: str | Path | None = None, floors: Mapping[str, float] | None = None,
               plots: bool | None = None, check: bool = True,
@@ -611,10 +612,10 @@ def add_cosim_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="SECTION.KEY=VALUE",
                    help="override a scenario value (TOML syntax), repeatable")
-    p.add_argument("--scheme", default="iterative:iqn-ils",
+    p.add_argument("--scheme", default="iterative:iqn-imvj:reverse",
                    help="coupling scheme: jacobi, gauss-seidel[:reverse], iterative[:constant"
                         "[:ω]|:aitken|:iqn-ils|:iqn-imvj|:newton][:reverse][:jacobi] (default "
-                        "iterative:iqn-ils)")
+                        "iterative:iqn-imvj:reverse)")
     p.add_argument("--relax", default=None, metavar="KIND",
                    help="relaxation of --scheme iterative: constant[:ω], aitken, iqn-ils, "
                         "iqn-imvj, newton (same as --scheme iterative:KIND)")
@@ -624,8 +625,9 @@ def add_cosim_arguments(p: argparse.ArgumentParser) -> None:
                    help="relative interface residual of the iterative schemes (default 1e-8)")
     p.add_argument("--max-iter", type=int, default=50,
                    help="sweeps per macro step at most (default 50)")
-    p.add_argument("--extrapolation", type=int, default=0, choices=[0, 1, 2],
-                   help="order of the input extrapolation (default 0: zero-order hold)")
+    p.add_argument("--extrapolation", type=int, default=1, choices=[0, 1, 2],
+                   help="order of the input extrapolation (0: zero-order hold; default 1); "
+                        "for iterative schemes it gives the first iterate")
     p.add_argument("--on-nonconvergence", default="stop", choices=["stop", "warn"],
                    help="a macro step that does not converge: stop (default) or accept "
                         "and warn")

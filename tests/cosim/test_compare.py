@@ -18,7 +18,8 @@ from .conftest import GIRDER, SMALL
 def study(fmu_cache, tmp_path_factory):
     out = tmp_path_factory.mktemp("compare")
     code = compare_main([str(SMALL), "--schemes", "jacobi,gauss-seidel,iterative:aitken,"
-                         "iterative:iqn-ils", "--H", "dt", "--tol", "1e-8", "--out", str(out),
+                         "iterative:iqn-ils", "--H", "dt", "--tol", "1e-8",
+                         "--extrapolation", "0", "--out", str(out),
                          "--fmu-cache", str(fmu_cache)])
     assert code == 0
     return out, json.loads((out / "compare.json").read_text())

@@ -79,7 +79,7 @@ def test_results_have_the_channels_of_ttbi_run(small_reference, fmu_cache, tmp_p
 def test_overrides_build_fmus_for_the_effective_scenario(fmu_cache, tmp_path):
     """--set changes the scenario the FMUs run (here the duration: 10 steps)."""
     s = run_cosim(SMALL, ["simulation.duration=0.005", "output.plots=false"], "gauss-seidel",
-                  out_dir=tmp_path, fmu_cache=fmu_cache)
+                  extrapolation=0, out_dir=tmp_path, fmu_cache=fmu_cache)
     names, data = read_results(tmp_path / "results.csv")
     assert data.shape[0] == 11 and data[-1, 0] == pytest.approx(0.005)
     assert s["duration"] == pytest.approx(0.005) and s["overrides"][0].startswith("simulation")
