@@ -74,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
                     metavar="SECTION.KEY=VALUE", help="scenario override, repeatable")
     ap.add_argument("--tol", type=float, default=1e-8, help="iterative tolerance (1e-8)")
     ap.add_argument("--max-iter", type=int, default=50, help="sweeps per step at most (50)")
-    ap.add_argument("--iterative", default="iterative:iqn-ils,iterative:aitken",
+    ap.add_argument("--iterative",
+                    default="iterative:iqn-imvj:reverse,iterative:aitken:reverse,"
+                            "iterative:iqn-ils:reverse",
                     help="iterative schemes timed at H = dt (comma-separated)")
     ap.add_argument("--explicit", default="jacobi,gauss-seidel",
                     help="explicit schemes whose largest stable H is searched")
