@@ -17,8 +17,9 @@ track eliminated exactly::
     p = tb.predict(dt, x1)        # one solve: the response without contact forces
     rail = p.rail(F)              # rail state for any forces F (nw, 2, 2): no solve
     p.S                           # d(rail)/dF, the track's dynamic compliance at the contacts
-    tb.finish(p, F)               # one more solve: the end-of-step state under F (pending)
-    tb.commit()
+    tb.finish(p, F)               # the end-of-step state under F (pending)
+    tb.commit()                   # its solve with the contact loads is made lazily, when
+                                  # the state is next needed (monitors need none)
 
 Conventions: SI units; x along the track, y to the right, z downward. Forces ``Fz`` (N,
 + pushes the rail down) and ``Fy`` (N, + pushes the rail to the right) act at the rail
@@ -34,15 +35,16 @@ ahead of the train at their initial state (zero, the unloaded equilibrium: the t
 static deflection is inside the window), behind it at the displacement they had when they
 left the window (with a constant holding load −K_io·u_o on the window; setting them to zero
 instead jolts the structure at every re-extraction — 95 m/s² on a girder in the paper case).
-The
-window is [x_rear − l_b, x_front + l_b + update_length] when (re)extracted, and it is
+The window is [x_rear − l_b, x_front + l_b + update_length] when (re)extracted, and it is
 re-extracted before a step whose wheels would come closer than l_b to its front end; then
 the Newmark matrix of the window is factored (sparse Cholesky) once. DOFs that enter the
 window start at rest at their held displacement.
 
 Track compliance at the contacts: the response to a unit DOF load, K*⁻¹ e_d, is computed once
-per window for each rail DOF a wheel runs over (batched solves, cached), restricted to the
-rail DOFs; S is assembled from these columns with the interpolation weights of the step.
+per window for each rail DOF a wheel runs over (batched solves, cached; columns of DOFs far
+from a moved window boundary are kept across windows), restricted to the rail DOFs and the
+monitored DOFs; S is assembled from these columns with the interpolation weights of the
+step.
 """
 
 from __future__ import annotations
