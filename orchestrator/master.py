@@ -373,15 +373,19 @@ def check_macro_step(H: float, step_sizes: Mapping[str, float | None]) -> None:
             f"{', '.join(f'{k * lcm:g}' for k in (1, 2, 3, 4, 5))} s")
 
 
+def _did_you_mean(name: str, info: ModelInfo) -> str:
+    """"; did you mean a, b?" with the FMU's variable names closest to ``name`` (or "")."""
+    import difflib
+
+    close = difflib.get_close_matches(name, list(info.variables), n=3, cutoff=0.5)
+    return f"; did you mean {', '.join(close)}?" if close else ""
+
+
 def _check_parameter(info: ModelInfo, fmu: str, name: str, value: Any) -> None:
     """MasterError unless ``value`` can be set to variable ``name`` of FMU ``fmu``."""
     if name not in info.variables:
-        import difflib
-
-        close = difflib.get_close_matches(name, list(info.variables), n=3, cutoff=0.5)
-        hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise MasterError(f"parameter '{fmu}.{name}': FMU '{fmu}' ({info.path.name}) has no "
-                          f"such variable{hint}")
+                          f"such variable{_did_you_mean(name, info)}")
     v = info.variables[name]
     if v.causality not in ("parameter", "input") and v.initial not in ("exact", "approx"):
         raise MasterError(f"parameter '{fmu}.{name}' cannot be set (causality {v.causality})")
@@ -420,12 +424,8 @@ def _plan(infos: Mapping[str, ModelInfo], conns: Sequence[Connection],
                               f"{', '.join(infos)})")
         info = infos[fmu]
         if v not in info.variables:
-            import difflib
-
-            close = difflib.get_close_matches(v, list(info.variables), n=3, cutoff=0.5)
-            hint = f"; did you mean {', '.join(close)}?" if close else ""
             raise MasterError(f"{role} '{name}': FMU '{fmu}' ({info.path.name}) has no "
-                              f"variable '{v}'{hint}")
+                              f"variable '{v}'{_did_you_mean(v, info)}")
         sv = info.variables[v]
         if sv.type != "Real":
             raise MasterError(f"{role} '{name}' is {sv.type}; only Real values can be "

@@ -5,6 +5,8 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+import numpy as np
+
 from orchestrator import scenario as scn
 from tests.conftest import MINIMAL
 
@@ -32,3 +34,13 @@ def scenario(**sections: dict[str, Any]) -> dict[str, dict[str, Any]]:
     for name, body in sections.items():
         raw.setdefault(name, {}).update(copy.deepcopy(body))
     return scn.validate(raw)
+
+
+def contact_field(model, u: np.ndarray, x: np.ndarray, component: str,
+                  deriv: int = 0) -> np.ndarray:
+    """Field of the running lines at the contacts x (nw,) → (nw, 2), from the full u."""
+    out = np.zeros((x.size, 2))
+    for side in range(2):
+        idx, val, _ = model.contact_interp(side, x, component, deriv=deriv)
+        out[:, side] = (val * u[idx]).sum(axis=1)
+    return out

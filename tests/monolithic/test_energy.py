@@ -29,19 +29,11 @@ from tests.monolithic._common import (
     COARSE_SLAB,
     NO_TRACK_DAMPING,
     NO_VEHICLE_DAMPING,
+    contact_field,
     scenario,
 )
 
 SIDE = np.array([-1.0, 1.0])         # σ of the left and right contact (fmu_vehicle.geometry)
-
-
-def _field(model, u: np.ndarray, x: np.ndarray, component: str, deriv: int = 0) -> np.ndarray:
-    """Field of the running lines at the contacts x (nw,) → (nw, 2), from the full u."""
-    out = np.zeros((x.size, 2))
-    for side in range(2):
-        idx, val, _ = model.contact_interp(side, x, component, deriv=deriv)
-        out[:, side] = (val * u[idx]).sum(axis=1)
-    return out
 
 
 def _passage(solver: MonolithicSolver, n_steps: int, vehicle_energy) -> dict[str, np.ndarray]:
@@ -54,8 +46,8 @@ def _passage(solver: MonolithicSolver, n_steps: int, vehicle_energy) -> dict[str
         e = tb.energy()
         ev, vg = vehicle_energy()
         u, x, F = tb.u, veh.contact_x(veh.time), solver.forces()
-        px = -veh.speed * (np.sum(F[..., 0] * _field(m, u, x, "uz", 1))
-                           + np.sum(F[..., 1] * _field(m, u, x, "uy", 1)))
+        px = -veh.speed * (np.sum(F[..., 0] * contact_field(m, u, x, "uz", 1))
+                           + np.sum(F[..., 1] * contact_field(m, u, x, "uy", 1)))
         rec["tb"].append(e["kinetic"] + e["strain"])
         rec["veh"].append(ev)
         rec["grav"].append(vg)
@@ -113,8 +105,8 @@ def test_sprung_mass_on_contact_spring_over_slab_track() -> None:
         it = step()
         u1, x1, F1 = tb.u, veh.contact_x(veh.time), solver.forces()[..., 0]
         u0, x0, F0 = state["u"], state["x"], state["F"]
-        dB_u0 = _field(m, u0, x1, "uz") - _field(m, u0, x0, "uz")
-        dB_u1 = _field(m, u1, x1, "uz") - _field(m, u1, x0, "uz")
+        dB_u0 = contact_field(m, u0, x1, "uz") - contact_field(m, u0, x0, "uz")
+        dB_u1 = contact_field(m, u1, x1, "uz") - contact_field(m, u1, x0, "uz")
         state["W"].append(state["W"][-1] - 0.5 * (np.sum(F1 * dB_u0) + np.sum(F0 * dB_u1)))
         state.update(u=u1, x=x1, F=F1)
         return it

@@ -17,7 +17,7 @@ import pytest
 
 from fmu_track_bridge.stepping import RAIL_KEYS, TrackBridgeStepper
 from tests.conftest import make_scenario
-from tests.monolithic._common import COARSE_SLAB
+from tests.monolithic._common import COARSE_SLAB, contact_field
 
 DT = 2.0e-3
 SPEED = 60.0
@@ -39,14 +39,6 @@ def _small(track: str, **truncation) -> dict:
     return make_scenario(**sections)
 
 
-def _field(model, u: np.ndarray, x: np.ndarray, component: str, deriv: int = 0) -> np.ndarray:
-    out = np.zeros((x.size, 2))
-    for side in range(2):
-        idx, val, _ = model.contact_interp(side, x, component, deriv=deriv)
-        out[:, side] = (val * u[idx]).sum(axis=1)
-    return out
-
-
 def _load(model, x: np.ndarray, Fz: np.ndarray, Fy: np.ndarray) -> np.ndarray:
     """Consistent load vector (full DOFs) of the contact forces at x on both running lines."""
     f = np.zeros(model.n_dofs)
@@ -61,11 +53,11 @@ def _rail_from_state(tb: TrackBridgeStepper, x: np.ndarray) -> dict[str, np.ndar
     """Rail outputs at the contacts x computed from the committed full state (perfect
     track): z, y and φ interpolated, vz and vy as ∂u/∂t + v·∂u/∂x."""
     m, u, v = tb.model, tb.u, tb.v
-    return {"z": _field(m, u, x, "uz"),
-            "vz": _field(m, v, x, "uz") + tb.speed * _field(m, u, x, "uz", 1),
-            "y": _field(m, u, x, "uy"),
-            "vy": _field(m, v, x, "uy") + tb.speed * _field(m, u, x, "uy", 1),
-            "phi": _field(m, u, x, "rx")}
+    return {"z": contact_field(m, u, x, "uz"),
+            "vz": contact_field(m, v, x, "uz") + tb.speed * contact_field(m, u, x, "uz", 1),
+            "y": contact_field(m, u, x, "uy"),
+            "vy": contact_field(m, v, x, "uy") + tb.speed * contact_field(m, u, x, "uy", 1),
+            "phi": contact_field(m, u, x, "rx")}
 
 
 @pytest.mark.parametrize("track", ["slab", "none"])
