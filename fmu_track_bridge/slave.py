@@ -27,6 +27,11 @@ name                                   causality  meaning
 ``slab.span[k].mid.uz``, ``.az``       output     slab on the track centre line (slab track)
 ``bridge.'x=<x>'.uz`` …                output     extra monitors of ``[output]`` (girder_x,
                                                   rail_x, slab_x), names as in results.csv
+``'d(wheelset[i].<s>.rail_z)/d(        output     partial derivatives of the rail outputs
+wheelset[j].<s'>.Fz)'`` …                         (rail_z … rail_phi) with respect to the
+                                                  contact forces (Fz, Fy) of every wheel,
+                                                  last doStep: the track's dynamic
+                                                  compliance (m/N, m/(N s), rad/N)
 ``scenario``                           parameter  the scenario (TOML text)
 ``speed``, ``n_cars``, ``dt``          parameter  simulation.speed (m/s), train.n_cars,
                                                   simulation.dt (s)
@@ -94,6 +99,11 @@ class TrackBridge(CoSimSlave):
         Port("vy", "rail_vy", "m/s", f"rail lateral velocity along the contact {_AT}"),
         Port("phi", "rail_phi", "rad", "rail roll about +x at the contact"),
     )
+
+    PARTIALS = (("z", "vz", "y", "vy", "phi"), ("Fz", "Fy"))
+
+    def model_partials(self) -> np.ndarray:
+        return self.model.last_compliance()
 
     def make_model(self, sections: dict[str, dict[str, Any]]) -> TrackBridgeStepper:
         if sections["irregularity"]["spectrum"] == "file":

@@ -64,6 +64,10 @@ from .model import TrackBridgeModel
 from .newmark import factorize
 
 RAIL_KEYS = ("z", "vz", "y", "vy", "phi")
+#: contact positions closer than this (m) count as the same in the prediction cache: the
+#: iterates of a co-simulation differ from the vehicle's positions by roundoff (1e-13 m at
+#: x ~ 100 m), which changes the rail outputs by ~1e-16 m
+X_SAME = 1e-10
 _SALT = os.urandom(6).hex()
 _COUNTER = itertools.count()
 
@@ -294,13 +298,16 @@ class TrackBridgeStepper:
         self.window_log: list[dict[str, Any]] = []
         self.window: _Window | None = None
         self._pending: tuple | None = None
+        self._last_S: np.ndarray | None = None       # for last_compliance()
         # A committed step is applied lazily (its solve happens when the state is next
-        # needed), and the last prediction is cached by state version and contact x: an
-        # iterative co-simulation that rolls back and repeats a step pays one solve per
-        # step, not two per iteration.
+        # needed), the last prediction is cached by state version and contact x, and its
+        # free response by state version and window (an iterate that moves x by roundoff
+        # needs no new solve): an iterative co-simulation that rolls back and repeats a step
+        # pays one solve per step, not two per iteration.
         self._lazy: tuple | None = None
         self._version = _new_version()
         self._pred_cache: tuple | None = None
+        self._free_cache: tuple | None = None     # ((version, window), u_free)
         self._rail = np.zeros((5, self.n_wheelsets, 2))
         # rail outputs from the fields (uz, uz', uy, uy', rx) of u_next:
         # z = uz, vz = a1·uz + v·uz' (+ terms of the old state), y, vy alike, phi = rx
@@ -565,8 +572,9 @@ class TrackBridgeStepper:
         and the compliance S of the rail outputs to the contact forces."""
         self._check_dt(dt)
         x = np.asarray(x, float)
-        key = (self._version, x.tobytes())
-        if self._pred_cache is not None and self._pred_cache[0] == key:
+        key = self._version
+        hit = self._pred_cache is not None and self._pred_cache[0] == key
+        if hit and np.abs(self._pred_cache[1].x - x).max() <= X_SAME:
             p = self._pred_cache[1]
             self._materialize()
             self._enter(p.window)        # a rollback may have restored an older window
@@ -576,13 +584,17 @@ class TrackBridgeStepper:
         self._enter(w)
         c = self.c
         u, v, a = self._uw, self._vw, self._aw
-        rhs = w.M @ (c["a0"] * u + c["a2"] * v + c["a3"] * a)
-        if self._f_hold is not None:
-            rhs += self._f_hold
-        if w.C.nnz:
-            rhs += w.C @ (c["a1"] * u + c["a4"] * v + c["a5"] * a)
-        u_free = w.factor.solve(rhs)
-        w.stats["step_solves"] += 1
+        if self._free_cache is not None and self._free_cache[0] == (self._version, w):
+            u_free = self._free_cache[1]  # same state, other x (an iterate of the positions)
+        else:
+            rhs = w.M @ (c["a0"] * u + c["a2"] * v + c["a3"] * a)
+            if self._f_hold is not None:
+                rhs += self._f_hold
+            if w.C.nnz:
+                rhs += w.C @ (c["a1"] * u + c["a4"] * v + c["a5"] * a)
+            u_free = w.factor.solve(rhs)
+            w.stats["step_solves"] += 1
+            self._free_cache = ((self._version, w), u_free)
         ct = self._contact_tables(w, x)
         nc = 2 * self.n_wheelsets
         # compliance of the fields to F: G K*⁻¹ Bᵀ from the cached columns K*⁻¹ e_d
@@ -609,6 +621,16 @@ class TrackBridgeStepper:
         ``commit``; its solve with the contact loads is made when the state is next used."""
         F = np.array(F, float).reshape(self.n_wheelsets, 2, 2)
         self._pending = (p, F, p.rail_vector(F))
+        self._last_S = p.S
+
+    def last_compliance(self) -> np.ndarray:
+        """d(rail outputs)/dF of the last finished step (``Prediction.S``), shaped
+        (nw, 2, 5, nw, 2, 2): (wheelset, side, RAIL_KEYS) × (wheelset, side, [Fz, Fy]).
+        The rail outputs are linear in F, so this is exact. ValueError before any step."""
+        if self._last_S is None:
+            raise ValueError("no step yet")
+        nw = self.n_wheelsets
+        return self._last_S.reshape(5, nw, 2, nw, 2, 2).transpose(1, 2, 0, 3, 4, 5)
 
     def trial_step(self, dt: float, x: np.ndarray, Fz: np.ndarray, Fy: np.ndarray
                    ) -> dict[str, np.ndarray]:
@@ -642,7 +664,7 @@ class TrackBridgeStepper:
         F = np.stack([np.asarray(Fz, float), np.asarray(Fy, float)], axis=-1)
         self.window = None
         self._lazy = None
-        self._pred_cache = None
+        self._pred_cache = self._free_cache = None
         self._version = _new_version()
         self._u_held = np.zeros(self.n)
         w = self._window_for(x)

@@ -151,6 +151,7 @@ class VehicleModel(TrialCommit):
         ev = self.contact.evaluate(self._ws(self.q), self._ws(self.v), u, derivatives=False)
         self._last = (ev.Fz.copy(), ev.Fy.copy(), self.a.copy())
         self._pending: tuple | None = None
+        self._last_trial: tuple | None = None    # for last_jacobian()
 
     @classmethod
     def from_params(cls, sections: Mapping[str, Mapping[str, Any]]) -> VehicleModel:
@@ -420,7 +421,21 @@ class VehicleModel(TrialCommit):
         if jacobian:
             out.jacobian = self._rail_jacobian(dF, sd)
         self._pending = (float(dt), q, v, a, Fz.copy(), Fy.copy())
+        self._last_trial = (q, v, r3, sd, out.jacobian)
         return out
+
+    def last_jacobian(self) -> np.ndarray:
+        """d(Fz, Fy)/d(rail inputs) of the last trial step, shape as ``ContactOutput.jacobian``
+        (computed now if that step was made without it: one more kernel pass at its
+        converged state). ValueError before any trial step."""
+        if self._last_trial is None:
+            raise ValueError("no trial step yet")
+        q, v, r3, sd, jac = self._last_trial
+        if jac is None:
+            _, dF, _, _ = self._forces(q, v, r3, sd.jac, generalized=False)
+            jac = self._rail_jacobian(dF, sd)
+            self._last_trial = (q, v, r3, sd, jac)
+        return jac
 
     def _rail_jacobian(self, dF: np.ndarray, sd: _StepData) -> np.ndarray:
         """Total d(Fz, Fy)/d(rail) through the converged step (implicit function theorem).

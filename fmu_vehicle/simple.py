@@ -88,6 +88,7 @@ class VerticalUnitModel(TrialCommit):
             self.v[1] = float(u["vz"].mean())
         self._F = 2.0 * self.static_wheel_load
         self._pending: tuple | None = None
+        self._last_jac: np.ndarray | None = None
 
     @classmethod
     def from_params(cls, sections: Mapping[str, Mapping[str, Any]]) -> VerticalUnitModel:
@@ -134,14 +135,21 @@ class VerticalUnitModel(TrialCommit):
         t1 = self.clock.time_after(dt)
         out = ContactOutput(t=t1, x=self.contact_x(t1), Fz=np.full((1, 2), 0.5 * F),
                             Fy=np.zeros((1, 2)), Fx=np.zeros((1, 2)), iterations=it)
+        Jm = np.zeros((1, 2, 2, 1, 2, 5))
+        # F_side = F/2 and z_mean = (z_left + z_right)/2
+        Jm[0, :, 0, 0, :, 0] = 0.25 * dF_dz
+        Jm[0, :, 0, 0, :, 1] = 0.25 * dF_dv
         if jacobian:
-            Jm = np.zeros((1, 2, 2, 1, 2, 5))
-            # F_side = F/2 and z_mean = (z_left + z_right)/2
-            Jm[0, :, 0, 0, :, 0] = 0.25 * dF_dz
-            Jm[0, :, 0, 0, :, 1] = 0.25 * dF_dv
             out.jacobian = Jm
+        self._last_jac = Jm
         self._pending = (float(dt), q, v, a, F)
         return out
+
+    def last_jacobian(self) -> np.ndarray:
+        """d(Fz, Fy)/d(rail inputs) of the last trial step (see ``ContactOutput.jacobian``)."""
+        if self._last_jac is None:
+            raise ValueError("no trial step yet")
+        return self._last_jac
 
     def _body_solve(self, nm: Newmark, zw: float, vw: float) -> tuple[float, float, float]:
         """Body displacement for a prescribed wheel motion, and its sensitivities."""

@@ -27,6 +27,10 @@ name                               causality  meaning
 ``wheelset[i].az``, ``.ay``        output     wheelset acceleration (m/s²)
 ``wheelset[i].QP``, ``.dPP``       output     derailment coefficient Q/P and wheel
                                               unloading ΔP/P of the worse wheel (-)
+``'d(wheelset[i].<s>.Fz)/d(          output     partial derivatives of the wheel forces
+wheelset[j].<s'>.rail_z)'`` …                  (Fz, Fy) with respect to the rail inputs
+                                              (rail_z … rail_phi) of the same car, last
+                                              doStep (N/m, N s/m, N/rad)
 ``scenario``                       parameter  the scenario (TOML text)
 ``speed``, ``n_cars``, ``dt``      parameter  simulation.speed (m/s), train.n_cars,
                                               simulation.dt (s)
@@ -75,8 +79,19 @@ class Vehicle(CoSimSlave):
         Port("Fy", "Fy", "N", "lateral wheel-rail contact force on the rail (+ right)"),
     )
 
+    PARTIALS = (("Fz", "Fy"), ("z", "vz", "y", "vy", "phi"))
+
     def make_model(self, sections: dict[str, dict[str, Any]]) -> Any:
         return make_vehicle(sections)
+
+    def partial_pairs(self) -> np.ndarray:
+        """A car's wheel forces depend on the rail state under its own wheelsets only."""
+        per_car = 4 if self._built_sections["train"]["model"] == "multibody" else 1
+        car = np.arange(self.n_wheelsets) // per_car
+        return car[:, None] == car[None, :]
+
+    def model_partials(self) -> np.ndarray:
+        return self.model.last_jacobian()
 
     def _outputs_now(self) -> dict[str, np.ndarray]:
         Fz, Fy = self.model.wheel_forces()

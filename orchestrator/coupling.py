@@ -24,7 +24,10 @@ Scheme strings (:meth:`SchemeSpec.parse`)::
     iterative:constant:0.5       constant relaxation ω = 0.5 (default ω = 0.5)
     iterative:aitken             dynamic Aitken Δ² relaxation
     iterative:iqn-ils            interface quasi-Newton, least-squares Jacobian (IQN-ILS)
+    iterative:iqn-imvj           interface quasi-Newton, multi-vector Jacobian (IQN-IMVJ)
     iterative:newton             Newton with a finite-difference interface Jacobian
+    iterative:jacobian           Newton with the interface Jacobian the FMUs output
+                                 (partial-derivative outputs, :mod:`orchestrator.partials`)
     iterative:aitken:reverse     any of the above with an order token (reverse or a,b,...)
     iterative:aitken:jacobi      Jacobi-type fixed point: all coupled values iterated
 """
@@ -37,9 +40,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-KINDS = ("jacobi", "gauss-seidel", "iterative")
-RELAXATIONS = ("constant", "aitken", "iqn-ils", "iqn-imvj", "newton")
+from .partials import parse_partial, partial_name  # noqa: F401 (re-exported)
 
+KINDS = ("jacobi", "gauss-seidel", "iterative")
+RELAXATIONS = ("constant", "aitken", "iqn-ils", "iqn-imvj", "newton", "jacobian")
 
 class SchemeError(ValueError):
     """An unknown or malformed coupling-scheme string."""
@@ -72,7 +76,8 @@ class SchemeSpec:
         if not tokens or tokens[0] not in KINDS:
             raise SchemeError(
                 f"unknown coupling scheme '{text}'; known: jacobi, gauss-seidel[:reverse|:A,B], "
-                "iterative[:constant[:ω]|:aitken|:iqn-ils|:iqn-imvj|:newton][:reverse|:A,B][:jacobi]")
+                "iterative[:constant[:ω]|:aitken|:iqn-ils|:iqn-imvj|:newton|:jacobian]"
+                "[:reverse|:A,B][:jacobi]")
         kind, rest = tokens[0], tokens[1:]
         if kind == "jacobi":
             if rest:

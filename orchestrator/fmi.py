@@ -282,6 +282,7 @@ class Slave:
         self.log: deque[LogMessage] = deque(maxlen=log_limit)
         self.time = float("nan")
         self._mark = 0  # number of messages recorded so far (not bounded by log_limit)
+        self._blocks: dict[tuple[int, ...], tuple[Any, np.ndarray]] = {}
         self._state_times: dict[int, float] = {}
         self._fmu: Any = None
         self._own_dir: str | None = None
@@ -392,6 +393,18 @@ class Slave:
 
     def get_real_vr(self, vrs: Sequence[int]) -> np.ndarray:
         """fmi2GetReal by value references, as a float array of shape (len(vrs),)."""
+        if len(vrs) > 64:   # a big block (partial derivatives): reuse its reference array
+            key = tuple(vrs)
+            block = self._blocks.get(key)
+            if block is None:
+                if len(self._blocks) >= 16:
+                    self._blocks.clear()
+                block = ((ctypes.c_uint * len(key))(*key), np.empty(len(key)))
+                self._blocks[key] = block
+            refs, out = block
+            self._call("fmi2GetReal", self._fmu.fmi2GetReal, self._fmu.component, refs,
+                       len(key), out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+            return out.copy()
         return np.array(self._call("fmi2GetReal", self._fmu.getReal, list(vrs)), dtype=float)
 
     def set_real(self, names: str | Sequence[str], values: Iterable[float] | float) -> None:

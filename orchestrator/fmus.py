@@ -20,8 +20,9 @@ build key)::
 
     ttbi_vehicle_<key>_slave.py      entry module named in slavemodule.txt: imports the class
     ttbi_vehicle_<key>/              a copy of fmu_vehicle/ (model code and slave.py)
-        _fmu/                        slave_base.py, scenario.py, keys_*.py, trains.py (from
-                                     orchestrator/) and build.json (what it was built for)
+        _fmu/                        slave_base.py, scenario.py, keys_*.py, trains.py,
+                                     partials.py (from orchestrator/) and build.json (what
+                                     it was built for)
     pythonfmu/                       added by pythonfmu
 
 (``ttbi_track_bridge_<key>…`` alike, from ``fmu_track_bridge/``.) The package names carry the
@@ -63,7 +64,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 #: orchestrator modules every FMU bundles in its ``_fmu`` subpackage
 SUPPORT = ("slave_base.py", "scenario.py", "keys_core.py", "keys_vehicle.py", "keys_track.py",
-           "trains.py")
+           "trains.py", "partials.py")
 VEHICLE_TRAINS = ("multibody", "sprung_mass", "moving_mass")
 TRACK_TYPES = ("slab", "none")
 DEFAULT_SCENARIOS = ("scenarios/quick.toml",)

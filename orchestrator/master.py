@@ -28,6 +28,16 @@ H = dt a converged iterative run therefore reproduces the monolithic time integr
 FMUs' internal schemes (measured: 1e-13 relative on the test FMUs); at H = k·dt it differs by
 how each FMU treats its inputs inside the macro step (e.g. linear interpolation).
 
+Interface Jacobians (scheme ``iterative:jacobian``): FMI 2.0 co-simulation has no standard
+way to hand out the partial derivatives of outputs with respect to inputs (directional
+derivatives are optional, and pythonfmu does not implement them), so an FMU may declare them as
+outputs named ``'d(<output>)/d(<input>)'`` (:func:`orchestrator.coupling.partial_name`): the
+derivative of ``<output>`` after the last doStep with respect to ``<input>`` of that step.
+Undeclared pairs count as zero. The master chains them along the sweep order into dG/dx and
+runs Newton on the interface (the idea of Sicklinger et al. 2014, "Interface Jacobian-based
+co-simulation", IJNME 98:418); with exact partial derivatives it converges quadratically, as
+a monolithic Newton does.
+
 Convergence test: the relative residual of a sweep is ``max_i |G_i(x) − x_i| / s_i`` with one
 scale per connection group (:func:`orchestrator.coupling.group_of`, e.g. all ``Fz`` of the
 vehicle): the largest |value| of the group seen so far in the run or in this sweep, but at
@@ -483,8 +493,9 @@ class Master:
     ``(src, dst)`` or :class:`Connection`; ``parameters`` fmu → {variable: value} set before
     initialization; ``H`` macro step (s; default the smallest allowed); ``t_start``,
     ``t_stop`` (s; the run ends at the first grid point ``t_start + n·H ≥ t_stop``);
-    ``record`` variables to record (default: all outputs of all FMUs); ``bound`` absolute
-    magnitude above which a coupled or recorded value of an accepted step counts as diverged,
+    ``record`` variables to record (default: all Real outputs of all FMUs except partial
+    derivatives, see below); ``bound`` absolute magnitude above which a coupled or recorded
+    value of an accepted step counts as diverged,
     ``bounds`` overrides it per variable (``fmu.var``) or connection group (``fmu:leaf``);
     values inside the iterations of a step are only checked for NaN/inf; ``floors`` per
     connection group (see :func:`orchestrator.coupling.group_of`) and ``default_floor``:
@@ -542,7 +553,7 @@ class Master:
         self.n_steps = max(1, math.ceil((self.t_stop - self.t_start) / self.H - 1e-9))
         if record is None:
             record = [f"{n}.{v}" for n, i in infos.items() for v in i.names("output")
-                      if i.variables[v].type == "Real"]
+                      if i.variables[v].type == "Real" and cp.parse_partial(v) is None]
         self.record = list(record)
         self.plan = _plan(infos, self.connections, self.record)
         self.bound = float(bound)
@@ -642,6 +653,33 @@ def _parse(text: str) -> cp.SchemeSpec:
 # --- the stepping loop -------------------------------------------------------------------
 
 
+def _partials(master: Master, order: Sequence[str]) -> dict[str, tuple[np.ndarray, np.ndarray,
+                                                                       list[int]]]:
+    """Per FMU the partial-derivative outputs ``'d(out)/d(in)'`` (:func:`cp.parse_partial`)
+    between its coupled outputs and its coupled inputs: (rows into its coupled outputs, columns
+    into its coupled inputs, value references). MasterError if no FMU has any."""
+    plan, out = master.plan, {}
+    for n in order:
+        info = master.infos[n]
+        src_pos = {split_name(plan.sources[j])[1]: r for r, j in enumerate(plan.src_of[n])}
+        in_pos = {split_name(plan.conns[c].dst)[1]: q for q, c in enumerate(plan.in_conn[n])}
+        rows, cols, vrs = [], [], []
+        for name in info.names("output"):
+            pair = cp.parse_partial(name)
+            if pair and pair[0] in src_pos and pair[1] in in_pos:
+                rows.append(src_pos[pair[0]])
+                cols.append(in_pos[pair[1]])
+                vrs.append(info.variables[name].vr)
+        out[n] = (np.asarray(rows, dtype=int), np.asarray(cols, dtype=int), vrs)
+    if not any(v[2] for v in out.values()):
+        raise MasterError("scheme iterative:jacobian needs FMUs with partial-derivative "
+                          "outputs named " + cp.partial_name("<output>", "<input>") +
+                          " for their coupled variables; none of "
+                          f"{', '.join(order)} has one (use iterative:newton for a "
+                          "finite-difference Jacobian)")
+    return out
+
+
 class _Diverged(Exception):
     """Raised inside the loop when values blow up; becomes status "unstable"."""
 
@@ -681,6 +719,7 @@ class _Loop:
         self.conv: list[bool] = []
         self.warnings: list[str] = []
         self.wall = self.init_time = 0.0
+        self.jac = _partials(master, self.order) if spec.relax == "jacobian" else None
 
     # -- result ------------------------------------------------------------------------------
 
@@ -808,6 +847,8 @@ class _Loop:
         try:
             if self.spec.relax == "newton":
                 return self._newton(t, x, states)
+            if self.spec.relax == "jacobian":
+                return self._jacobian_newton(t, x, states)
             assert self.relax is not None
             self.relax.start_step()
             s_step = None
@@ -871,6 +912,62 @@ class _Loop:
             k += 1
             if res <= self.tol or k >= self.max_iter:
                 return k, res, res <= self.tol, y
+
+    def interface_jacobian(self) -> np.ndarray:
+        """dG/dx of the last sweep from the FMUs' partial-derivative outputs (chain rule
+        along the sweep order; undeclared partial derivatives are zero)."""
+        plan, jp = self.plan, self.jac
+        assert jp is not None
+        n_x = self.it_src.size
+        dy = np.zeros((len(plan.sources), n_x))
+        for n in self.order:
+            idx = plan.in_conn[n]
+            if not idx.size:
+                continue
+            src = plan.conn_src[idx]
+            du = dy[src]                                   # forward inputs: through y
+            back = np.flatnonzero(self.backward[idx])
+            du[back] = 0.0
+            du[back, self.x_pos[src[back]]] = 1.0          # backward inputs: x itself
+            rows, cols, vrs = jp[n]
+            if vrs:
+                J = np.zeros((plan.src_of[n].size, idx.size))
+                J[rows, cols] = self.slaves[n].get_real_vr(vrs)
+                dy[plan.src_of[n]] = J @ du
+            else:
+                dy[plan.src_of[n]] = 0.0
+        return dy[self.it_src]
+
+    def _jacobian_newton(self, t: float, x: np.ndarray, states: Mapping[str, Any]) -> tuple[
+            int, float, bool, np.ndarray]:
+        """Newton on r(x) = G(x) − x with dG/dx from the FMUs' partial-derivative outputs,
+        read after the first sweep of the step and again after any sweep that reduced the
+        residual by less than 20× (the Jacobian of an FMU is that of its last doStep)."""
+        y, g, s, res = self._sweep_checked(t, x)
+        k, A, res_prev = 1, None, math.inf
+        eye = np.eye(x.size)
+        while res > self.tol and k < self.max_iter:
+            if A is None or res > 0.05 * res_prev:
+                JG = self.interface_jacobian()
+                if not np.isfinite(JG).all():
+                    raise _Diverged(f"diverged at t = {t + self.m.H:.9g} s: an FMU's "
+                                    f"partial-derivative outputs are not finite "
+                                    f"({self.spec}, H = {self.m.H:g} s)")
+                A = eye - JG
+                fixed = ~JG.any(axis=1)     # G_i independent of x: Newton gives x_i = G_i
+            res_prev = res
+            try:
+                dx = np.linalg.solve(A, g - x)
+            except np.linalg.LinAlgError:
+                dx = np.linalg.lstsq(A, g - x, rcond=None)[0]
+            # exactly, not x_i + (G_i − x_i) rounded: an FMU that caches work by its inputs
+            # (the track's prediction at the contact positions) then sees the same value
+            x = np.where(fixed, g, x + dx)
+            self.check(t + self.m.H, x, [self.plan.sources[i] for i in self.it_src])
+            self.restore(states)
+            y, g, _, res = self._sweep_checked(t, x)
+            k += 1
+        return k, res, res <= self.tol, y
 
     def run(self) -> MasterResult:
         m = self.m

@@ -16,6 +16,14 @@ methods to call):
   parameters (``scenario`` String plus scalars mapped to scenario keys). Units are written to
   ``UnitDefinitions``; outputs are ``initial="calculated"`` and listed in
   ``ModelStructure/InitialUnknowns`` (they depend on the inputs during initialization).
+* **Partial derivatives.** A slave may declare the partial derivatives of its interface
+  outputs with respect to its interface inputs as outputs ``'d(<output>)/d(<input>)'``
+  (``PARTIALS``; convention in :mod:`orchestrator.partials`), for the master's
+  ``iterative:jacobian`` scheme: the values of the last doStep, computed when first read
+  (one flat array; a getReal of a block of them costs one numpy gather), NaN before the
+  first step and after fmi2SetFMUstate. For H = k·dt with k > 1 they are those of the last
+  internal step with respect to its (end-of-step) inputs, an approximation of the macro
+  step's Jacobian that a Newton iteration tolerates (it converges to the same answer).
 * **Parameters.** ``scenario`` is the whole TOML scenario (default: the one the FMU was built
   for). A scalar parameter overrides its scenario key **only when it has been set** through
   FMI to a value other than its start value (the value of the built scenario): tools that
@@ -87,6 +95,7 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from . import scenario as scn
+from .partials import partial_name
 from .trains import axle_arrays
 
 if sys.version_info >= (3, 11):
@@ -397,6 +406,10 @@ class CoSimSlave(Fmi2Slave):
     OUTPUTS: tuple[Port, ...] = ()
     PARAMETERS: tuple[Param, ...] = (SCENARIO,)
     KIND = ""
+    #: partial derivatives declared as outputs (:mod:`orchestrator.partials`): keys of
+    #: per-side OUTPUTS × keys of per-side INPUTS, for the wheelset pairs of
+    #: :meth:`partial_pairs`; their values come from :meth:`model_partials`
+    PARTIALS: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())
 
     # -- construction ------------------------------------------------------------------
     def __init__(self, **kwargs: Any) -> None:
@@ -424,7 +437,7 @@ class CoSimSlave(Fmi2Slave):
         self._prev = {k: v.copy() for k, v in self._inputs.items()}
         self._outputs = {p.key: np.full(p.shape(nw), np.nan) for p in self.OUTPUTS}
         self._monitor_names = [m if isinstance(m, str) else m[0] for m in self.info["monitors"]]
-        self._monitors: dict[str, float] = {}
+        self._monitors: dict[str, float] | None = {}    # None: not computed since doStep
         self.model: Any = None
         self._model_params: tuple | None = None
         self._mode = "instantiated"
@@ -465,26 +478,96 @@ class CoSimSlave(Fmi2Slave):
                                description=port.description,
                                getter=(lambda a=arr, j=idx: a[j]),
                                setter=self._input_setter(port.key, idx)), port.unit)
+        # fast reads (get_real): vr → (source, position) for port outputs (source 0, in
+        # the flat concatenation of the OUTPUTS arrays) and monitors (source 1)
+        self._fast: dict[int, tuple[int, int]] = {}
+        self._plans: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray] | None] = {}
+        offset = 0
         for port in self.OUTPUTS:
+            shape = port.shape(nw)
             for name, idx in port.names(nw):
+                self._fast[len(self.vars)] = (0, offset + int(np.ravel_multi_index(idx, shape)))
                 self._add(Real(name, causality=Fmi2Causality.output,
                                variability=Fmi2Variability.continuous,
                                initial=Fmi2Initial.calculated, description=port.description,
                                getter=(lambda k=port.key, j=idx: self._outputs[k][j])),
                           port.unit)
+            offset += int(np.prod(shape))
         taken = set(self.vars_by_name())
+        self._monitor_channels: list[str] = []
         for ch in self.info["monitors"]:
             channel, unit, desc = (ch, *self.channel_info(ch)) if isinstance(ch, str) else ch
             name = fmi_name(channel)
             if name in taken:       # e.g. wheel forces: the interface output is the monitor
                 continue
             taken.add(name)
+            self._fast[len(self.vars)] = (1, len(self._monitor_channels))
+            self._monitor_channels.append(channel)
             self._add(Real(name, causality=Fmi2Causality.output,
                            variability=Fmi2Variability.continuous,
                            initial=Fmi2Initial.calculated, description=desc,
-                           getter=(lambda c=channel: self._monitors.get(c, math.nan))), unit)
+                           getter=(lambda c=channel: self._monitor_dict().get(c, math.nan))), unit)
+        self._register_partials()
         self._output_vrs = frozenset(vr for vr, v in self.vars.items()
                                      if v.causality == Fmi2Causality.output)
+
+    def _register_partials(self) -> None:
+        """The outputs ``'d(out)/d(in)'`` of PARTIALS, read through one flat value array."""
+        outs, ins = self.PARTIALS
+        self._partial_step = False        # a doStep made, and no state set since
+        self._partial_fresh = False       # _partial_vals holds that step's values
+        self._vr_partial = np.full(0, -1, dtype=np.int64)
+        if not (outs and ins):
+            self._partial_vals = np.zeros(0)
+            return
+        nw = self.n_wheelsets
+        port_out = {p.key: p for p in self.OUTPUTS}
+        port_in = {p.key: p for p in self.INPUTS}
+        pairs = self.partial_pairs()
+        index = []
+        for a, ko in enumerate(outs):
+            for name_o, (i, s) in port_out[ko].names(nw):
+                for b, ki in enumerate(ins):
+                    for name_i, (j, s2) in port_in[ki].names(nw):
+                        if not pairs[i, j]:
+                            continue
+                        k = len(index)
+                        index.append((i, s, a, j, s2, b))
+                        self._add(Real(partial_name(name_o, name_i),
+                                       causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.continuous,
+                                       initial=Fmi2Initial.calculated,
+                                       description="partial derivative, last doStep",
+                                       getter=(lambda k=k: self._partial_values()[k])))
+        first = len(self.vars) - len(index)
+        self._partial_index = tuple(np.array(c, dtype=np.int64) for c in zip(*index))
+        self._partial_vals = np.full(len(index), math.nan)
+        self._vr_partial = np.full(len(self.vars), -1, dtype=np.int64)
+        self._vr_partial[first:] = np.arange(len(index))
+
+    def partial_pairs(self) -> np.ndarray:
+        """(n_wheelsets, n_wheelsets) bool: the (output, input) wheelset pairs whose partial
+        derivatives are declared (default all)."""
+        return np.ones((self.n_wheelsets, self.n_wheelsets), dtype=bool)
+
+    def model_partials(self) -> np.ndarray:
+        """Partial derivatives of the last doStep, (nw, 2, n_out, nw, 2, n_in) in the order
+        of PARTIALS."""
+        raise NotImplementedError
+
+    def _partial_values(self) -> np.ndarray:
+        """The PARTIALS values of the last doStep (NaN before any step, after a state was
+        set, or if the model cannot give them: the reason is logged)."""
+        if not self._partial_fresh:
+            self._partial_vals.fill(math.nan)
+            if self._partial_step:
+                try:
+                    J = np.asarray(self.model_partials(), dtype=float)
+                    self._partial_vals[:] = J[self._partial_index]
+                except Exception as exc:  # noqa: BLE001
+                    self._report(self._message("partial derivatives", exc), once=True)
+            self._partial_fresh = True
+        return self._partial_vals
 
     def vars_by_name(self) -> dict[str, Any]:
         """Registered variables by FMI name."""
@@ -731,6 +814,7 @@ class CoSimSlave(Fmi2Slave):
         except FmuError as exc:
             self._report(str(exc))
             return False
+        self._partial_step, self._partial_fresh = False, False
         snapshot = self.model_state() if k > 1 else None
         new = self._inputs
         try:
@@ -753,9 +837,10 @@ class CoSimSlave(Fmi2Slave):
             return False
         self._outputs = {key: np.array(a, float).reshape(self._outputs[key].shape)
                          for key, a in out.items()}
-        self._monitors = dict(self.model_monitors())
+        self._monitors = None       # computed when read: the sweeps of an iteration need none
         self._prev = {key: a.copy() for key, a in new.items()}
         self._n += k
+        self._partial_step, self._partial_fresh = True, False
         return True
 
     @staticmethod
@@ -772,6 +857,9 @@ class CoSimSlave(Fmi2Slave):
                 self._outputs = {k: np.full_like(v, np.nan) for k, v in self._outputs.items()}
                 self._monitors = {}
                 self._report(self._message("initialization", exc), once=True)
+        plan = self._read_plan(vrs)
+        if plan is not None:
+            return self._read_fast(*plan)
         out = []
         for vr in vrs:
             try:
@@ -780,6 +868,54 @@ class CoSimSlave(Fmi2Slave):
             except Exception:         # noqa: BLE001 - unknown reference or no value yet
                 out.append(math.nan)
         return out
+
+    def _read_plan(self, vrs: list[int]) -> tuple[np.ndarray, np.ndarray] | None:
+        """(sources, positions) of a list of output references that all have a fast path
+        (port outputs, monitors, partial derivatives), else None; cached per list."""
+        key = tuple(vrs)
+        if key in self._plans:
+            return self._plans[key]
+        src, pos = [], []
+        for vr in key:
+            if vr in self._fast:
+                a, b = self._fast[vr]
+            elif 0 <= vr < self._vr_partial.size and self._vr_partial[vr] >= 0:
+                a, b = 2, int(self._vr_partial[vr])
+            else:
+                src = None
+                break
+            src.append(a)
+            pos.append(b)
+        plan = None if src is None else (np.array(src, dtype=np.int64),
+                                         np.array(pos, dtype=np.int64))
+        if len(self._plans) >= 64:
+            self._plans.clear()
+        self._plans[key] = plan
+        return plan
+
+    def _read_fast(self, src: np.ndarray, pos: np.ndarray) -> list[float]:
+        out = np.empty(src.size)
+        for kind in np.unique(src):
+            m = src == kind
+            if kind == 0:
+                values = np.concatenate([self._outputs[p.key].ravel() for p in self.OUTPUTS])
+            elif kind == 1:
+                mon = self._monitor_dict()
+                values = np.array([mon.get(c, math.nan) for c in self._monitor_channels])
+            else:
+                values = self._partial_values()
+            out[m] = values[pos[m]]
+        return out.tolist()
+
+    def _monitor_dict(self) -> dict[str, float]:
+        """The monitors at the current state (computed on first read after a doStep)."""
+        if self._monitors is None:
+            try:
+                self._monitors = dict(self.model_monitors())
+            except Exception as exc:  # noqa: BLE001
+                self._report(self._message("monitors", exc), once=True)
+                self._monitors = {}
+        return self._monitors
 
     def _get_other(self, vrs: list[int], cls: type, cast: Callable, bad: Any) -> list[Any]:
         out = []
@@ -834,7 +970,8 @@ class CoSimSlave(Fmi2Slave):
                 "scenario": self._scenario_text, "overrides": dict(self._overrides),
                 "n": self._n, "dt": self._dt, "mode": self._mode,
                 "inputs": copy_tree(self._inputs), "prev": copy_tree(self._prev),
-                "outputs": copy_tree(self._outputs), "monitors": dict(self._monitors),
+                "outputs": copy_tree(self._outputs),
+                "monitors": None if self._monitors is None else dict(self._monitors),
                 "model": copy_tree(self.model_state()),
             }
         except Exception as exc:      # noqa: BLE001
@@ -855,12 +992,14 @@ class CoSimSlave(Fmi2Slave):
             self._overrides = dict(state["overrides"])
             self._sections_cache = None
             self._ensure_model()
+            self._partial_step, self._partial_fresh = False, False
             self.set_model_state(copy_tree(state["model"]))
             for name in ("inputs", "prev", "outputs"):
                 target = getattr(self, f"_{name}")
                 for k, v in state[name].items():
                     target[k][...] = v      # in place: input setters hold these arrays
-            self._monitors = dict(state["monitors"])
+            mon = state["monitors"]
+            self._monitors = None if mon is None else dict(mon)
             self._n = int(state["n"])
             self._dt = float(state["dt"])
             self._dirty = False

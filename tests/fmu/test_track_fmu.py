@@ -9,6 +9,7 @@ import numpy as np
 
 from fmu_track_bridge.stepping import TrackBridgeStepper
 from orchestrator import scenario as scn
+from orchestrator.partials import parse_partial
 from orchestrator.results import read_results
 from orchestrator.run import run_moving_force
 
@@ -97,7 +98,8 @@ def test_initialization_and_steps_are_the_stepper_bit_for_bit(fmus, small_sectio
         _set_forces(s, x0, Fz0, Fy0)
         got0 = s.get_real(rail_list)
         s.exit_initialization()
-        fmi_mon = [n for n in s.names("output") if n not in set(rail_list)]
+        fmi_mon = [n for n in s.names("output")
+                   if n not in set(rail_list) and parse_partial(n) is None]
         got = []
         for n in range(20):
             _set_forces(s, *forces(n))

@@ -25,7 +25,7 @@ def test_model_info_and_value_references(fmus):
     assert info.default_step == pytest.approx(1.0e-4)
     assert info.can_get_set_state and info.can_serialize_state
     assert info.names("input") == ["F"]
-    assert info.names("output") == ["x1", "v1"]
+    assert info.names("output") == ["x1", "v1", "'d(x1)/d(F)'", "'d(v1)/d(F)'"]
     assert info.variables["m1"].causality == "parameter"
     assert info.variables["x1"].initial == "exact"
     with load_slave(fmus["a"], "a") as s:

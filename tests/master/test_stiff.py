@@ -125,3 +125,37 @@ def test_iterative_schemes_stay_stable_beyond_the_explicit_limit(largest_stable)
         assert max(stable, default=0) < FACTORS[-1], key
     assert largest_stable["jacobi", 0] == [1]          # measured: H = dt only
     assert max(largest_stable["gauss-seidel", 1]) > max(largest_stable["jacobi", 0])
+
+
+# Newton with the FMUs' exact partial derivatives (tests/master/fmus: d(x1, v1)/dF and
+# d(Fc)/d(x1, v1)). The coupled step is linear, so one Newton update solves it to roundoff:
+# every macro step takes exactly 2 sweeps (predictor, then the converged one), in either
+# Gauss-Seidel order, for the Jacobi fixed point, and at H = 4 dt (the FMUs carry the
+# sensitivities through their substeps).
+@pytest.mark.parametrize("scheme", ["iterative:jacobian", "iterative:jacobian:reverse",
+                                    "iterative:jacobian:jacobi"])
+def test_interface_jacobian_newton_converges_in_one_update(fmus, strong_reference, scheme):
+    res = _strong(fmus).run(scheme, tol=1e-8, max_iter=10, extrapolation=1)
+    assert res.status == "stable" and res.converged.all(), res.message
+    err = np.abs(res.values[:, :2] - strong_reference).max() / np.abs(strong_reference).max()
+    assert err < 1e-9, err
+    assert res.max_iterations == 2 and res.iterations.min() >= 1
+
+
+def test_interface_jacobian_newton_with_substeps(fmus):
+    # the stiff case is unstable at H > dt for any converged scheme (the inputs are
+    # interpolated over the substeps); the moderate one is not (test below)
+    m = Master(fmus, CONNECTIONS, fmu_parameters(MODERATE), H=4 * DT, t_stop=0.05,
+               record=RECORD, floors=FLOORS)
+    ref = m.run("iterative:iqn-ils", tol=1e-12, max_iter=40, extrapolation=1)
+    res = m.run("iterative:jacobian", tol=1e-8, max_iter=10, extrapolation=1)
+    assert res.status == "stable" and res.max_iterations == 2
+    assert np.abs(res["a.x1"] - ref["a.x1"]).max() < 1e-8 * np.abs(ref["a.x1"]).max()
+
+
+def test_interface_jacobian_needs_partial_outputs(fmus, monkeypatch):
+    import orchestrator.coupling as cp
+    from orchestrator.master import MasterError
+    monkeypatch.setattr(cp, "parse_partial", lambda name: None)
+    with pytest.raises(MasterError, match="partial-derivative outputs named 'd"):
+        _strong(fmus).run("iterative:jacobian")

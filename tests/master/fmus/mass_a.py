@@ -12,6 +12,10 @@ interpolated linearly between the value at ``t`` (kept as state) and the new one
 with ``H = dt`` the FMU performs exactly one Newmark step of the monolithic scheme.
 Outputs read after ``doStep`` are at ``t + H``.
 
+Partial derivatives (for the master's ``iterative:jacobian`` scheme): outputs
+``'d(x1)/d(F)'`` and ``'d(v1)/d(F)'``, exact derivatives of the outputs after the last
+``doStep`` with respect to its input F (the sensitivity carried through the substeps).
+
 The parameter ``fail_at`` (s; 0, the default, means never) makes ``doStep`` fail with a
 logged reason once the step would reach that time; it exists to test how a master reports
 FMU errors.
@@ -56,6 +60,11 @@ class MassA(Fmi2Slave):
         for name in ("x1", "v1"):
             self.register_variable(Real(name, causality=Fmi2Causality.output,
                                         initial=Fmi2Initial.exact))
+        self._dF = [0.0, 0.0]                 # d(x1, v1)/dF of the last doStep
+        for j, name in enumerate(("x1", "v1")):
+            self.register_variable(Real(f"'d({name})/d(F)'", causality=Fmi2Causality.output,
+                                        initial=Fmi2Initial.exact,
+                                        getter=lambda j=j: self._dF[j]))
 
     def exit_initialization_mode(self):
         """Start from (x0, v0) in dynamic equilibrium with the current input force."""
@@ -79,6 +88,7 @@ class MassA(Fmi2Slave):
         h = DT
         meff = self.m1 + GAMMA * h * self.c1 + BETA * h * h * self.k1
         x, v, a, f0, f1 = self.x1, self.v1, self._a, self._f_prev, self.F
+        sx = sv = sa = 0.0                    # d(x, v, a)/dF1
         for j in range(1, n + 1):
             f = f0 + (f1 - f0) * j / n
             xs = x + h * v + (0.5 - BETA) * h * h * a
@@ -86,7 +96,12 @@ class MassA(Fmi2Slave):
             a = (f - self.c1 * vs - self.k1 * xs) / meff
             x = xs + BETA * h * h * a
             v = vs + GAMMA * h * a
+            sxs = sx + h * sv + (0.5 - BETA) * h * h * sa
+            svs = sv + (1.0 - GAMMA) * h * sa
+            sa = (j / n - self.c1 * svs - self.k1 * sxs) / meff
+            sx, sv = sxs + BETA * h * h * sa, svs + GAMMA * h * sa
         self.x1, self.v1, self._a, self._f_prev = x, v, a, f1
+        self._dF = [sx, sv]
         return True
 
     def _get_fmu_state(self):

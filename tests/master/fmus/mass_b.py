@@ -12,6 +12,10 @@ it already reflects the initial inputs.
 Newmark-beta average acceleration with the fixed step of the DefaultExperiment; the inputs
 set before ``doStep(t, H)`` are the values at ``t + H`` (DESIGN.md §3) and are interpolated
 linearly within the macro step from the values at ``t`` kept as state.
+
+Partial derivatives (for the master's ``iterative:jacobian`` scheme): outputs
+``'d(Fc)/d(x1)'`` and ``'d(Fc)/d(v1)'``, exact derivatives of Fc after the last ``doStep``
+with respect to its inputs x1, v1 (the sensitivities carried through the substeps).
 """
 
 from __future__ import annotations
@@ -58,6 +62,11 @@ class MassB(Fmi2Slave):
         for name in ("x2", "v2"):
             self.register_variable(Real(name, causality=Fmi2Causality.output,
                                         initial=Fmi2Initial.exact))
+        self._dFc = [0.0, 0.0]                # d(Fc)/d(x1, v1) of the last doStep
+        for j, name in enumerate(("x1", "v1")):
+            self.register_variable(Real(f"'d(Fc)/d({name})'", causality=Fmi2Causality.output,
+                                        initial=Fmi2Initial.exact,
+                                        getter=lambda j=j: self._dFc[j]))
 
     def _force(self) -> float:
         return self.kc * (self.x2 - self.x1) + self.cc * (self.v2 - self.v1)
@@ -82,6 +91,7 @@ class MassB(Fmi2Slave):
         meff = self.m2 + GAMMA * h * c + BETA * h * h * k
         x, v, a = self.x2, self.v2, self._a
         (x10, v10), (x11, v11) = self._u_prev, (self.x1, self.v1)
+        sens = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]   # d(x2, v2, a2)/d(x1, v1) at t + H
         for j in range(1, n + 1):
             s = j / n
             f = self.kc * (x10 + (x11 - x10) * s) + self.cc * (v10 + (v11 - v10) * s)
@@ -90,7 +100,16 @@ class MassB(Fmi2Slave):
             a = (f - c * vs - k * xs) / meff
             x = xs + BETA * h * h * a
             v = vs + GAMMA * h * a
+            for q, df in enumerate((self.kc * s, self.cc * s)):
+                sx, sv, sa = sens[q]
+                sxs = sx + h * sv + (0.5 - BETA) * h * h * sa
+                svs = sv + (1.0 - GAMMA) * h * sa
+                sa = (df - c * svs - k * sxs) / meff
+                sens[q] = [sxs + BETA * h * h * sa, svs + GAMMA * h * sa, sa]
         self.x2, self.v2, self._a, self._u_prev = x, v, a, (x11, v11)
+        # Fc = kc (x2 − x1) + cc (v2 − v1)
+        self._dFc = [self.kc * (sens[0][0] - 1.0) + self.cc * sens[0][1],
+                     self.kc * sens[1][0] + self.cc * (sens[1][1] - 1.0)]
         return True
 
     def _get_fmu_state(self):
