@@ -10,4 +10,4 @@ scripts/setup-venv
 scenario=${1:-scenarios/quick.toml}
 [ $# -gt 0 ] && shift
 exec .venv/bin/ttbi compare "$scenario" \
-    --schemes jacobi,gauss-seidel,iterative:aitken:reverse,iterative:iqn-imvj:reverse "$@"
+    --schemes jacobi,gauss-seidel,iterative:aitken:reverse,iterative:iqn-imvj:reverse,iterative:jacobian:reverse "$@"

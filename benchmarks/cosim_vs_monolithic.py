@@ -19,9 +19,10 @@ Prints, from one run of this script:
   (when it is above dt: at H = dt the iterative runs above answer it).
 
 Usage: ``python benchmarks/cosim_vs_monolithic.py [--scenario FILE] [--duration S]
-[--set K=V] [--tol 1e-8] [--json PATH]`` (``--duration`` shortens every run to S seconds of
-simulated time; the full paper case takes about a minute monolithically and much longer
-co-simulated). Timings are wall-clock and noisy on a shared machine.
+[--set K=V] [--tol 1e-8] [--repeat N] [--json PATH]`` (``--duration`` shortens every run to
+S seconds of simulated time; the full paper case takes about a minute monolithically and much
+longer co-simulated). Timings are wall-clock and noisy on a shared machine (±30 % between
+runs measured): ``--repeat`` takes the fastest of N interleaved runs of each.
 """
 
 from __future__ import annotations
@@ -90,7 +91,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="folder of the runs (default: temporary)")
     ap.add_argument("--fmu-cache", default=None, help="FMU build cache")
     ap.add_argument("--json", default=None, metavar="PATH", help="also write the numbers")
+    ap.add_argument("--repeat", type=int, default=1, metavar="N",
+                    help="time the monolithic run and each iterative scheme N times, "
+                         "interleaved, and report the fastest of each (default 1)")
     args = ap.parse_args(argv)
+    if args.repeat < 1:
+        ap.error(f"--repeat {args.repeat}: must be ≥ 1")
 
     user = list(args.overrides)
     if args.duration is not None:
@@ -106,25 +112,44 @@ def main(argv: list[str] | None = None) -> int:
     mono = run_monolithic(ref_sc, out / "monolithic", args.scenario)
     ref = read_results(out / "monolithic" / "results.csv")
     channels = quantity_channels(ref[0], span, rail_x)
+    iterative = [s for s in args.iterative.split(",") if s]
+    # timings: the fastest of --repeat interleaved runs of each (the machine is shared; the
+    # minimum is the least disturbed run)
+    mono_loops = [mono["loop_time_s"]]
+    cosim_runs: dict[str, list[dict[str, Any]]] = {s: [] for s in iterative}
+    for rep in range(args.repeat):
+        if rep:
+            mono_loops.append(run_monolithic(ref_sc, out / f"monolithic_{rep}",
+                                             args.scenario)["loop_time_s"])
+        for scheme in iterative:
+            cosim_runs[scheme].append(_cosim(args, ov, scheme, dt,
+                                             out / f"{scheme.replace(':', '_')}_{rep}", ref,
+                                             channels, dt))
+    mono["loop_time_s"] = min(mono_loops)
+    mono["time_per_step_s"] = mono["loop_time_s"] / mono["steps"]
     m_loop, m_total = mono["loop_time_s"], mono["loop_time_s"] + mono["build_time_s"]
     print(f"scenario {args.scenario} {' '.join(user)}: {mono['steps']} steps of {dt:g} s, "
           f"{mono['dofs']} DOFs, truncation {'on' if sc['truncation']['enabled'] else 'off'}")
     print(f"monolithic (Newton tol {mono['tolerance']:g}): time loop {m_loop:.2f} s "
           f"({1e3 * mono['time_per_step_s']:.2f} ms/step, {mono['newton_iterations_mean']:.2f} "
-          f"Newton its/step), build {mono['build_time_s']:.2f} s, total {m_total:.2f} s")
+          f"Newton its/step), build {mono['build_time_s']:.2f} s, total {m_total:.2f} s"
+          + (f"; loop times of the {args.repeat} runs "
+             f"{', '.join(f'{t:.2f}' for t in mono_loops)} s" if args.repeat > 1 else ""))
 
     record: dict[str, Any] = {"scenario": args.scenario, "overrides": user, "dt": dt,
                               "monolithic": {"loop_time_s": m_loop, "total_time_s": m_total,
                                              "tolerance": mono["tolerance"]},
-                              "iterative": [], "explicit": [], "beyond": []}
-    iterative = [s for s in args.iterative.split(",") if s]
+                              "iterative": [], "explicit": [], "beyond": [],
+                              "repeat": args.repeat, "monolithic_loop_times_s": mono_loops}
     print(f"\nconverged iterative co-simulation, H = dt, tol {args.tol:g}:")
     print(f"{'scheme':<22} {'loop (s)':>9} {'ratio':>6} {'+setup (s)':>10} {'total ratio':>11} "
           f"{'its mean':>8} {'max':>4}  {'max rel. diff Fz / uz':>22}")
     print("(ratio: stepping time per step against the monolithic time loop's; total ratio: "
           "with FMU set-up and static initialization against build + loop, finished runs)")
     for scheme in iterative:
-        r = _cosim(args, ov, scheme, dt, out / scheme.replace(":", "_"), ref, channels, dt)
+        runs = cosim_runs[scheme]
+        r = min(runs, key=lambda q: q["loop_time_s"] / max(q["steps_done"] or 0, 1))
+        r["loop_times_s"] = [q["loop_time_s"] for q in runs]
         done = r["steps_done"] or 0
         # per simulated step, so that a run that stopped early still gives the rate
         r["ratio"] = (r["loop_time_s"] / done) / (m_loop / mono["steps"]) if done else None

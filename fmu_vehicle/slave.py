@@ -29,8 +29,9 @@ name                               causality  meaning
                                               unloading ΔP/P of the worse wheel (-)
 ``'d(wheelset[i].<s>.Fz)/d(          output     partial derivatives of the wheel forces
 wheelset[j].<s'>.rail_z)'`` …                  (Fz, Fy) with respect to the rail inputs
-                                              (rail_z … rail_phi) of the same car, last
-                                              doStep (N/m, N s/m, N/rad)
+                                              they depend on (multibody: rail_z, rail_y,
+                                              rail_vy; vertical units: rail_z, rail_vz)
+                                              of the same car, last doStep (N/m, N s/m)
 ``scenario``                       parameter  the scenario (TOML text)
 ``speed``, ``n_cars``, ``dt``      parameter  simulation.speed (m/s), train.n_cars,
                                               simulation.dt (s)
@@ -84,14 +85,23 @@ class Vehicle(CoSimSlave):
     def make_model(self, sections: dict[str, dict[str, Any]]) -> Any:
         return make_vehicle(sections)
 
+    def _multibody(self) -> bool:
+        return self._built_sections["train"]["model"] == "multibody"
+
+    def partial_keys(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The inputs the forces depend on: rail z, y, vy for the multibody car (conical
+        treads, creep), rail z, vz for the vertical units (contact spring or rigid)."""
+        return ("Fz", "Fy"), (("z", "y", "vy") if self._multibody() else ("z", "vz"))
+
     def partial_pairs(self) -> np.ndarray:
         """A car's wheel forces depend on the rail state under its own wheelsets only."""
-        per_car = 4 if self._built_sections["train"]["model"] == "multibody" else 1
-        car = np.arange(self.n_wheelsets) // per_car
+        car = np.arange(self.n_wheelsets) // (4 if self._multibody() else 1)
         return car[:, None] == car[None, :]
 
     def model_partials(self) -> np.ndarray:
-        return self.model.last_jacobian()
+        keys = [p.key for p in self.INPUTS]
+        cols = [keys.index(k) for k in self.partial_keys()[1]]
+        return self.model.last_jacobian()[..., cols]
 
     def _outputs_now(self) -> dict[str, np.ndarray]:
         Fz, Fy = self.model.wheel_forces()

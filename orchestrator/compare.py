@@ -78,7 +78,8 @@ from .results import read_results
 #: which converge in the fewest sweeps on the slab track (quick scenario, whole crossing, tol
 #: 1e-8, extrapolation 1: iqn-imvj 5.2, aitken 6.1, iqn-ils 11.9 sweeps per step)
 DEFAULT_SCHEMES = ("jacobi", "gauss-seidel", "iterative:aitken:reverse",
-                   "iterative:iqn-ils:reverse", "iterative:iqn-imvj:reverse")
+                   "iterative:iqn-ils:reverse", "iterative:iqn-imvj:reverse",
+                   "iterative:jacobian:reverse")
 #: quantity key → (label, unit)
 QUANTITIES: dict[str, tuple[str, str]] = {
     "wheel_force": ("wheel–rail force Fz (all wheels)", "N"),

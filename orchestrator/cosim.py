@@ -436,7 +436,7 @@ def default_floors(sections: Mapping[str, Any]) -> dict[str, float]:
 
 
 def run_cosim(scenario_path: str | Path, overrides: Sequence[str] = (),
-              scheme: str = "iterative:iqn-imvj:reverse", *, H: float | None = None,
+              scheme: str = "iterative:jacobian:reverse", *, H: float | None = None,
               tol: float = 1e-8, max_iter: int = 50, extrapolation: int = 1,
               on_nonconvergence: str = "stop",
               out_dir: str | Path | None = None, fmus: str | Path | Mapping | None = None,
@@ -612,13 +612,14 @@ def add_cosim_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="SECTION.KEY=VALUE",
                    help="override a scenario value (TOML syntax), repeatable")
-    p.add_argument("--scheme", default="iterative:iqn-imvj:reverse",
+    p.add_argument("--scheme", default="iterative:jacobian:reverse",
                    help="coupling scheme: jacobi, gauss-seidel[:reverse], iterative[:constant"
-                        "[:ω]|:aitken|:iqn-ils|:iqn-imvj|:newton][:reverse][:jacobi] (default "
-                        "iterative:iqn-imvj:reverse)")
+                        "[:ω]|:aitken|:iqn-ils|:iqn-imvj|:newton|:jacobian][:reverse][:jacobi] "
+                        "(default iterative:jacobian:reverse: Newton with the FMUs' partial "
+                        "derivatives)")
     p.add_argument("--relax", default=None, metavar="KIND",
                    help="relaxation of --scheme iterative: constant[:ω], aitken, iqn-ils, "
-                        "iqn-imvj, newton (same as --scheme iterative:KIND)")
+                        "iqn-imvj, newton, jacobian (same as --scheme iterative:KIND)")
     p.add_argument("--H", type=float, default=None, metavar="S",
                    help="macro step (s), a multiple of simulation.dt (default dt)")
     p.add_argument("--tol", type=float, default=1e-8,

@@ -282,7 +282,7 @@ class Slave:
         self.log: deque[LogMessage] = deque(maxlen=log_limit)
         self.time = float("nan")
         self._mark = 0  # number of messages recorded so far (not bounded by log_limit)
-        self._blocks: dict[tuple[int, ...], tuple[Any, np.ndarray]] = {}
+        self._blocks: dict[tuple[int, ...], Any] = {}
         self._state_times: dict[int, float] = {}
         self._fmu: Any = None
         self._own_dir: str | None = None
@@ -389,22 +389,32 @@ class Slave:
 
     def set_real_vr(self, vrs: Sequence[int], values: Iterable[float]) -> None:
         """fmi2SetReal by value references."""
+        if len(vrs) > 32:   # a block (coupled inputs): reuse its reference array
+            refs = self._refs(vrs)
+            vals = np.ascontiguousarray(values, dtype=float)
+            self._call("fmi2SetReal", self._fmu.fmi2SetReal, self._fmu.component, refs,
+                       len(vrs), vals.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+            return
         self._call("fmi2SetReal", self._fmu.setReal, list(vrs), [float(x) for x in values])
+
+    def _refs(self, vrs: Sequence[int]) -> Any:
+        """A cached ctypes array of value references."""
+        key = tuple(vrs)
+        refs = self._blocks.get(key)
+        if refs is None:
+            if len(self._blocks) >= 32:
+                self._blocks.clear()
+            refs = self._blocks[key] = (ctypes.c_uint * len(key))(*key)
+        return refs
 
     def get_real_vr(self, vrs: Sequence[int]) -> np.ndarray:
         """fmi2GetReal by value references, as a float array of shape (len(vrs),)."""
-        if len(vrs) > 64:   # a big block (partial derivatives): reuse its reference array
-            key = tuple(vrs)
-            block = self._blocks.get(key)
-            if block is None:
-                if len(self._blocks) >= 16:
-                    self._blocks.clear()
-                block = ((ctypes.c_uint * len(key))(*key), np.empty(len(key)))
-                self._blocks[key] = block
-            refs, out = block
+        if len(vrs) > 32:   # a block (coupled outputs, partials): reuse its reference array
+            refs = self._refs(vrs)
+            out = np.empty(len(vrs))
             self._call("fmi2GetReal", self._fmu.fmi2GetReal, self._fmu.component, refs,
-                       len(key), out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
-            return out.copy()
+                       len(vrs), out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+            return out
         return np.array(self._call("fmi2GetReal", self._fmu.getReal, list(vrs)), dtype=float)
 
     def set_real(self, names: str | Sequence[str], values: Iterable[float] | float) -> None:

@@ -653,30 +653,39 @@ def _parse(text: str) -> cp.SchemeSpec:
 # --- the stepping loop -------------------------------------------------------------------
 
 
-def _partials(master: Master, order: Sequence[str]) -> dict[str, tuple[np.ndarray, np.ndarray,
-                                                                       list[int]]]:
+def _partials(master: Master, order: Sequence[str], iterated: np.ndarray) -> dict[
+        str, tuple[np.ndarray, np.ndarray, list[int]]]:
     """Per FMU the partial-derivative outputs ``'d(out)/d(in)'`` (:func:`cp.parse_partial`)
-    between its coupled outputs and its coupled inputs: (rows into its coupled outputs, columns
-    into its coupled inputs, value references). MasterError if no FMU has any."""
-    plan, out = master.plan, {}
+    between its coupled outputs and its coupled inputs that the chain rule needs: (rows into
+    its coupled outputs, columns into its coupled inputs, value references). An output's row
+    is needed when the output is iterated or feeds an input that has partial derivatives of
+    its own. MasterError if no FMU has any."""
+    plan = master.plan
+    found: dict[str, list[tuple[int, int, int]]] = {}
+    differentiable: set[int] = set()          # connections into inputs with partials
     for n in order:
         info = master.infos[n]
         src_pos = {split_name(plan.sources[j])[1]: r for r, j in enumerate(plan.src_of[n])}
         in_pos = {split_name(plan.conns[c].dst)[1]: q for q, c in enumerate(plan.in_conn[n])}
-        rows, cols, vrs = [], [], []
+        entries = []
         for name in info.names("output"):
             pair = cp.parse_partial(name)
             if pair and pair[0] in src_pos and pair[1] in in_pos:
-                rows.append(src_pos[pair[0]])
-                cols.append(in_pos[pair[1]])
-                vrs.append(info.variables[name].vr)
-        out[n] = (np.asarray(rows, dtype=int), np.asarray(cols, dtype=int), vrs)
-    if not any(v[2] for v in out.values()):
+                entries.append((src_pos[pair[0]], in_pos[pair[1]], info.variables[name].vr))
+                differentiable.add(int(plan.in_conn[n][in_pos[pair[1]]]))
+        found[n] = entries
+    if not any(found.values()):
         raise MasterError("scheme iterative:jacobian needs FMUs with partial-derivative "
                           "outputs named " + cp.partial_name("<output>", "<input>") +
                           " for their coupled variables; none of "
                           f"{', '.join(order)} has one (use iterative:newton for a "
                           "finite-difference Jacobian)")
+    needed = set(int(i) for i in iterated) | {int(plan.conn_src[c]) for c in differentiable}
+    out = {}
+    for n in order:
+        keep = [e for e in found[n] if int(plan.src_of[n][e[0]]) in needed]
+        out[n] = (np.array([e[0] for e in keep], dtype=int),
+                  np.array([e[1] for e in keep], dtype=int), [e[2] for e in keep])
     return out
 
 
@@ -719,7 +728,8 @@ class _Loop:
         self.conv: list[bool] = []
         self.warnings: list[str] = []
         self.wall = self.init_time = 0.0
-        self.jac = _partials(master, self.order) if spec.relax == "jacobian" else None
+        self.jac = (_partials(master, self.order, self.it_src) if spec.relax == "jacobian"
+                    else None)
 
     # -- result ------------------------------------------------------------------------------
 

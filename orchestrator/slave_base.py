@@ -470,9 +470,12 @@ class CoSimSlave(Fmi2Slave):
                                     getter=self._param_getter(p), setter=self._param_setter(p)),
                       p.unit if p.kind == "Real" else None)
         nw = self.n_wheelsets
-        for port in self.INPUTS:
+        self._fast_in: dict[int, tuple[int, int]] = {}   # vr → (INPUTS index, flat index)
+        self._write_plans: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray] | None] = {}
+        for q, port in enumerate(self.INPUTS):
             arr = self._inputs[port.key]
             for name, idx in port.names(nw):
+                self._fast_in[len(self.vars)] = (q, int(np.ravel_multi_index(idx, arr.shape)))
                 self._add(Real(name, causality=Fmi2Causality.input,
                                variability=Fmi2Variability.continuous,
                                description=port.description,
@@ -513,7 +516,7 @@ class CoSimSlave(Fmi2Slave):
 
     def _register_partials(self) -> None:
         """The outputs ``'d(out)/d(in)'`` of PARTIALS, read through one flat value array."""
-        outs, ins = self.PARTIALS
+        outs, ins = self.partial_keys()
         self._partial_step = False        # a doStep made, and no state set since
         self._partial_fresh = False       # _partial_vals holds that step's values
         self._vr_partial = np.full(0, -1, dtype=np.int64)
@@ -540,10 +543,18 @@ class CoSimSlave(Fmi2Slave):
                                        description="partial derivative, last doStep",
                                        getter=(lambda k=k: self._partial_values()[k])))
         first = len(self.vars) - len(index)
-        self._partial_index = tuple(np.array(c, dtype=np.int64) for c in zip(*index))
+        shape = (nw, 2, len(outs), nw, 2, len(ins))
+        self._partial_shape = shape
+        self._partial_index = np.ravel_multi_index(
+            tuple(np.array(c, dtype=np.int64) for c in zip(*index)), shape)
         self._partial_vals = np.full(len(index), math.nan)
         self._vr_partial = np.full(len(self.vars), -1, dtype=np.int64)
         self._vr_partial[first:] = np.arange(len(index))
+
+    def partial_keys(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """(output port keys, input port keys) of the declared partials (default PARTIALS;
+        a slave may narrow them to what its built model depends on)."""
+        return self.PARTIALS
 
     def partial_pairs(self) -> np.ndarray:
         """(n_wheelsets, n_wheelsets) bool: the (output, input) wheelset pairs whose partial
@@ -552,7 +563,7 @@ class CoSimSlave(Fmi2Slave):
 
     def model_partials(self) -> np.ndarray:
         """Partial derivatives of the last doStep, (nw, 2, n_out, nw, 2, n_in) in the order
-        of PARTIALS."""
+        of :meth:`partial_keys`."""
         raise NotImplementedError
 
     def _partial_values(self) -> np.ndarray:
@@ -563,7 +574,11 @@ class CoSimSlave(Fmi2Slave):
             if self._partial_step:
                 try:
                     J = np.asarray(self.model_partials(), dtype=float)
-                    self._partial_vals[:] = J[self._partial_index]
+                    if J.shape != self._partial_shape:
+                        raise FmuError(f"the model gives partial derivatives of shape "
+                                       f"{J.shape}, not {self._partial_shape}")
+                    self._partial_vals[:] = J.reshape(-1)[self._partial_index] \
+                        if J.flags.c_contiguous else J.ravel()[self._partial_index]
                 except Exception as exc:  # noqa: BLE001
                     self._report(self._message("partial derivatives", exc), once=True)
             self._partial_fresh = True
@@ -894,6 +909,8 @@ class CoSimSlave(Fmi2Slave):
         return plan
 
     def _read_fast(self, src: np.ndarray, pos: np.ndarray) -> list[float]:
+        if src[0] == 2 and src[-1] == 2 and (src == 2).all():     # a block of partials
+            return self._partial_values()[pos].tolist()
         out = np.empty(src.size)
         for kind in np.unique(src):
             m = src == kind
@@ -949,7 +966,23 @@ class CoSimSlave(Fmi2Slave):
                 self._report(self._message(f"set {self.vars.get(vr, vr)}", exc))
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        self._set(vrs, values, Real, float)
+        key = tuple(vrs)
+        if key not in self._write_plans:
+            ok = all(vr in self._fast_in for vr in key) and len(set(key)) == len(key)
+            plan = (np.array([self._fast_in[vr] for vr in key], dtype=np.int64).reshape(-1, 2)
+                    if ok and key else None)
+            if len(self._write_plans) >= 64:
+                self._write_plans.clear()
+            self._write_plans[key] = plan
+        plan = self._write_plans[key]
+        if plan is None:
+            self._set(vrs, values, Real, float)
+            return
+        vals = np.asarray(values, dtype=float)        # all coupled inputs: one array write
+        for q in np.unique(plan[:, 0]):
+            m = plan[:, 0] == q
+            self._inputs[self.INPUTS[q].key].reshape(-1)[plan[m, 1]] = vals[m]
+        self._dirty = True
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
         self._set(vrs, values, Integer, int)

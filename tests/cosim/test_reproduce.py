@@ -25,12 +25,17 @@ def _max_rel(ref_names, ref, names, data, channels):
     return float(np.max(np.abs(C - R)) / np.max(np.abs(R)))
 
 
-@pytest.mark.parametrize("scheme", ["iterative:iqn-ils", "iterative:aitken"])
+@pytest.mark.parametrize("scheme", ["iterative:iqn-ils", "iterative:aitken",
+                                    "iterative:jacobian:reverse"])
 def test_iterative_at_H_dt_reproduces_the_monolithic_run(scheme, small_reference, fmu_cache,
                                                         tmp_path):
     s = run_cosim(SMALL, [], scheme, tol=1e-10, max_iter=60, out_dir=tmp_path,
                   fmu_cache=fmu_cache, plots=False)
     assert s["status"] == "stable" and s["completed"] and s["not_converged_steps"] == 0
+    if "jacobian" in scheme:
+        # Newton with the FMUs' exact partial derivatives: quadratic convergence, 1e-10 in
+        # about 3 updates (measured: 3.94 sweeps per step, at most 6)
+        assert s["mean_iterations"] <= 4.0 and s["max_iterations"] <= 6, s["mean_iterations"]
     rn, ref = small_reference
     names, data = read_results(tmp_path / "results.csv")
     assert data.shape[0] == ref.shape[0] == 81

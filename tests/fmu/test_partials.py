@@ -73,9 +73,10 @@ def test_vehicle_partials_are_the_force_sensitivities(fmus):
     with opened(fmus["Vehicle"], "veh") as s:
         pairs = _partials(s)
         rn = rail_names(NW)
-        # one car (4 wheelsets): Fz, Fy of 8 wheels × 5 rail inputs of 8 contacts
-        assert len(pairs) == 2 * 2 * NW * 5 * 2 * NW
-        assert {i for _, i in pairs} == {n for k in rn for n in rn[k]}
+        # one car (4 wheelsets): Fz, Fy of 8 wheels × rail z, y, vy of 8 contacts; the
+        # conical-tread contact does not depend on rail vz and roll (checked below)
+        assert len(pairs) == 2 * 2 * NW * 3 * 2 * NW
+        assert {i for _, i in pairs} == set(rn["z"] + rn["y"] + rn["vy"])
 
         def drive(s, n):
             set_rail(s, rail_input((n + 1) * DT, NW))
@@ -85,6 +86,22 @@ def test_vehicle_partials_are_the_force_sensitivities(fmus):
 
         declared, ref = _check(s, drive, pairs, h_of, 1e-4, 1e-3)
         assert np.abs(ref).max() > 1e8                      # N/m: Hertz stiffness scale
+        # undeclared means zero: the forces do not move when rail vz or roll do
+        outs = sorted({o for o, _ in pairs})
+        state = s.get_state()
+        base = None
+        for inp in [None, rn["vz"][0], rn["phi"][3]]:
+            s.set_state(state)
+            drive(s, 2)
+            if inp is not None:
+                s.set_real(inp, float(s.get_real(inp)[0]) + 1e-2)
+            s.do_step(2 * DT, DT)
+            y = s.get_real(outs)
+            if base is None:
+                base = y
+            else:
+                assert np.abs(y - base).max() == 0.0, inp
+        s.free_state(state)
 
 
 def test_partials_are_nan_after_a_state_is_set(fmus):
