@@ -289,6 +289,7 @@ class TrackBridgeStepper:
         self._u_held = np.zeros(self.n)
         self._f_hold = np.zeros(0)
         self._mon_hold = np.zeros(self.W.shape[0])
+        self._hold_cache: tuple | None = None
         self.step_index = 0
         self.x = np.zeros(self.n_wheelsets)
         self.F = np.zeros((self.n_wheelsets, 2, 2))
@@ -488,15 +489,24 @@ class TrackBridgeStepper:
 
     def _holding_load(self, w: _Window) -> np.ndarray | None:
         """−K_io·u_o on the window's DOFs from the held displacements outside it (None when
-        they are all zero)."""
+        they are all zero); also sets the monitors of the held DOFs. Cached for the last
+        (window, held displacements) pair: the held array is never modified in place, and a
+        rollback (set_state) restores the same pair, so it costs no sparse product."""
+        c = self._hold_cache
+        if c is not None and c[0] is w and c[1] is self._u_held:
+            self._mon_hold = c[3]
+            return c[2]
         out = self._u_held.copy()
         out[w.dofs] = 0.0
-        self._mon_hold = self.W @ out          # monitors of the held DOFs
-        if not np.any(out):
-            return None
-        if w.K_rows is None:
-            w.K_rows = self.K[w.dofs].tocsr()
-        return -(w.K_rows @ out)
+        mon = self.W @ out                     # monitors of the held DOFs
+        f = None
+        if np.any(out):
+            if w.K_rows is None:
+                w.K_rows = self.K[w.dofs].tocsr()
+            f = -(w.K_rows @ out)
+        self._hold_cache = (w, self._u_held, f, mon)
+        self._mon_hold = mon
+        return f
 
     def active_dofs(self) -> np.ndarray:
         """Global DOFs integrated in the current window."""

@@ -152,7 +152,7 @@ class CreepLaw:
 
     def linear_forces(self, N, xi_x, xi_y, xi_sp):
         """Kalker linear (Fx, Fy, Mz) for normal force N > 0 (N, N, N·m)."""
-        n13 = N ** (1.0 / 3.0)
+        n13 = np.cbrt(N)
         f11 = self.k11 * n13**2
         f22 = self.k22 * n13**2
         f23 = self.k23 * N
@@ -329,7 +329,7 @@ class WheelRailContact:
         pos = N > zero
         allpos = pos.all()                  # usual case: skip the no-contact branches
         Ns = N if allpos else np.where(pos, N, one)
-        n13 = Ns ** (1.0 / 3.0)
+        n13 = np.cbrt(Ns)
         n23 = n13**2
         f11m = mk11 * n23
         f22m = mk22 * n23
