@@ -11,6 +11,8 @@ Prints, from one run of this script:
   coupled static initialization), the ratio to the monolithic run (target ≤ 1.5), the mean
   and maximum iterations (FMU sweeps) per macro step, and its largest relative difference
   from the monolithic run (wheel forces, bridge mid-span uz);
+* with ``--paired``: each iterative scheme and the monolithic solver advanced in lockstep
+  in one process, timed separately (the fairest ratio on a machine whose speed drifts);
 * for each explicit scheme (default ``jacobi``, ``gauss-seidel``): the largest stable H,
   found by doubling H from dt until a run is unstable (diverged, a wheel-force error above
   half the peak force, or one growing tenfold: :func:`orchestrator.compare.stability`), and
@@ -31,6 +33,7 @@ import argparse
 import json
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -44,8 +47,8 @@ from orchestrator.compare import (  # noqa: E402
     stability,
 )
 from orchestrator.cosim import run_cosim  # noqa: E402
-from orchestrator.monolithic import run_monolithic  # noqa: E402
-from orchestrator.results import read_results  # noqa: E402
+from orchestrator.monolithic import MonolithicSolver, run_monolithic  # noqa: E402
+from orchestrator.results import ResultWriter, read_results  # noqa: E402
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 
@@ -64,6 +67,36 @@ def _cosim(args: argparse.Namespace, ov: list[str], scheme: str, H: float, out: 
             "mean_iterations": s.get("mean_iterations"),
             "max_iterations": s.get("max_iterations"), "steps_done": s.get("steps_done"),
             "errors": metrics, "error_growth": growth[0]}
+
+
+def paired(args: argparse.Namespace, ov: list[str], ref_sc: dict, scheme: str,
+           out: Path) -> dict[str, Any]:
+    """The co-simulation and the monolithic solver advanced in lockstep in one process: after
+    each macro step (H = dt) the monolithic solver makes its step (with its monitors and a
+    results row, as ``ttbi run`` does), timed on its own. Both thus run under the same
+    machine conditions, which drift by up to ±40 % over a minute on a shared machine."""
+    solver = MonolithicSolver.from_params(ref_sc, args.scenario)
+    solver.initialize()
+    names, units, desc = solver.channel_names()
+    writer = ResultWriter(out / "monolithic_paired", names, units, desc)
+    clock = {"mono": 0.0, "steps": 0}
+
+    def hook(n: int) -> None:
+        t0 = time.perf_counter()
+        it = solver.step()
+        writer.write(n * solver.dt, solver.row(it))
+        clock["mono"] += time.perf_counter() - t0
+        clock["steps"] += 1
+
+    with writer:
+        s = run_cosim(args.scenario, ov, scheme, tol=args.tol, max_iter=args.max_iter,
+                      out_dir=out / f"{scheme.replace(':', '_')}_paired",
+                      fmu_cache=args.fmu_cache, plots=False, check=False, step_hook=hook)
+    cosim = s["loop_time_s"] - clock["mono"]
+    n = clock["steps"]
+    return {"scheme": scheme, "steps": n, "monolithic_s": clock["mono"], "cosim_s": cosim,
+            "ratio": cosim / clock["mono"] if clock["mono"] else None,
+            "mean_iterations": s.get("mean_iterations"), "status": s["status"]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="folder of the runs (default: temporary)")
     ap.add_argument("--fmu-cache", default=None, help="FMU build cache")
     ap.add_argument("--json", default=None, metavar="PATH", help="also write the numbers")
+    ap.add_argument("--paired", action="store_true",
+                    help="also time each iterative scheme in lockstep with the monolithic "
+                         "solver in one process (see paired())")
     ap.add_argument("--repeat", type=int, default=1, metavar="N",
                     help="time the monolithic run and each iterative scheme N times, "
                          "interleaved, and report the fastest of each (default 1)")
@@ -164,6 +200,15 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['mean_iterations'] or 0:>8.2f} {r['max_iterations'] or 0:>4}  "
               f"{e['wheel_force']['max_rel'] or 0:>10.2e} / {e['bridge_uz']['max_rel'] or 0:.2e}"
               + ("" if r["stable"] else f"  UNSTABLE: {r['reason']}"))
+
+    if args.paired:
+        print("\npaired timing (co-simulation and monolithic solver in lockstep, one process):")
+        for scheme in iterative:
+            p = paired(args, ov, ref_sc, scheme, out)
+            record.setdefault("paired", []).append(p)
+            print(f"  {scheme:<28} {p['steps']} steps: co-simulation {p['cosim_s']:.2f} s, "
+                  f"monolithic {p['monolithic_s']:.2f} s, ratio {p['ratio']:.2f} "
+                  f"({p['mean_iterations'] or 0:.2f} sweeps/step, {p['status']})")
 
     print(f"\nexplicit schemes, H doubled from dt (up to {2 ** args.max_doublings} dt):")
     failed_at: list[float] = []

@@ -443,7 +443,8 @@ def run_cosim(scenario_path: str | Path, overrides: Sequence[str] = (),
               fmu_cache: str | Path | None = None, floors: Mapping[str, float] | None = None,
               plots: bool | None = None, check: bool = True,
               log: Callable[[str], None] | None = None,
-              master_options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+              master_options: Mapping[str, Any] | None = None,
+              step_hook: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Co-simulate a scenario; writes results.csv, channels.json, summary.json and plots.
 
     ``scenario_path`` TOML file, ``overrides`` ``--set`` strings (``section.key=value``);
@@ -456,7 +457,8 @@ def run_cosim(scenario_path: str | Path, overrides: Sequence[str] = (),
     residual-scale floors per group (default :func:`default_floors`); ``plots`` (default
     ``output.plots``); ``check`` raise :class:`CosimRunError` when the run is not stable;
     ``master_options`` extra keywords of :meth:`orchestrator.master.Master.run` (``reuse``,
-    ``filter_eps``, ``omega_max``, ``order``).
+    ``filter_eps``, ``omega_max``, ``order``); ``step_hook(n)`` is called after macro step n
+    has been recorded (benchmarks time another solver in step with the co-simulation).
 
     Returns the summary dict (also in ``summary.json``): ``method`` "cosim", ``scheme``,
     ``H``, ``dt``, ``tol``, ``status`` ("stable", "unstable", "not-converged", "failed",
@@ -539,6 +541,8 @@ def run_cosim(scenario_path: str | Path, overrides: Sequence[str] = (),
     def callback(t: float, row: np.ndarray, info: Any) -> None:
         if info.n % every == 0 or info.n == n_steps:
             writer.write(t, np.concatenate([row, [info.iterations, info.residual]]))
+        if step_hook is not None and info.n > 0:
+            step_hook(info.n)
 
     result = None
     error: BaseException | None = None
