@@ -5,8 +5,9 @@ Prints, from one run of this script:
 
 * the wall time of the monolithic run (model build + time loop, at the scenario's Newton
   tolerance unless ``--reference-tol``);
-* for each converged iterative co-simulation (default ``iterative:iqn-ils`` and
-  ``iterative:aitken`` at ``--tol 1e-8``, H = dt, same truncation: the FMUs are built from
+* for each converged iterative co-simulation (default ``iterative:jacobian``, ``iqn-imvj``,
+  ``aitken``, ``iqn-ils``, all ``:reverse``, at ``--tol 1e-8``, H = dt, same truncation;
+  ``--repeat N``: the fastest of N interleaved runs of each; the FMUs are built from
   the same scenario): its wall time (stepping loop; and with FMU instantiation and the
   coupled static initialization), the ratio to the monolithic run (target ≤ 1.5), the mean
   and maximum iterations (FMU sweeps) per macro step, and its largest relative difference
@@ -109,8 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tol", type=float, default=1e-8, help="iterative tolerance (1e-8)")
     ap.add_argument("--max-iter", type=int, default=50, help="sweeps per step at most (50)")
     ap.add_argument("--iterative",
-                    default="iterative:iqn-imvj:reverse,iterative:aitken:reverse,"
-                            "iterative:iqn-ils:reverse",
+                    default="iterative:jacobian:reverse,iterative:iqn-imvj:reverse,"
+                            "iterative:aitken:reverse,iterative:iqn-ils:reverse",
                     help="iterative schemes timed at H = dt (comma-separated)")
     ap.add_argument("--explicit", default="jacobi,gauss-seidel",
                     help="explicit schemes whose largest stable H is searched")

@@ -73,6 +73,12 @@ EXTRA_CHANNELS = (("coupling_iterations", "-", "FMU sweeps of the macro step"),
 EXIT_OK, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED = 0, 2, 3, 130
 
 
+#: Master.run options of the train–track–bridge co-simulation: IQN-ILS reuses no columns of
+#: earlier macro steps (paper case, first 0.3 s, tol 1e-8: 6.12 sweeps per step with none,
+#: 6.9 with 1–2 steps, 12.95 with 8 — the interface Jacobian changes from step to step)
+COSIM_MASTER_OPTIONS: dict[str, Any] = {"reuse": 0}
+
+
 class CosimError(ValueError):
     """A co-simulation that cannot start: bad scenario, scheme, macro step or FMU file."""
 
@@ -457,8 +463,9 @@ def run_cosim(scenario_path: str | Path, overrides: Sequence[str] = (),
     residual-scale floors per group (default :func:`default_floors`); ``plots`` (default
     ``output.plots``); ``check`` raise :class:`CosimRunError` when the run is not stable;
     ``master_options`` extra keywords of :meth:`orchestrator.master.Master.run` (``reuse``,
-    ``filter_eps``, ``omega_max``, ``order``); ``step_hook(n)`` is called after macro step n
-    has been recorded (benchmarks time another solver in step with the co-simulation).
+    ``filter_eps``, ``omega_max``, ``order``; defaults :data:`COSIM_MASTER_OPTIONS`);
+    ``step_hook(n)`` is called after macro step n has been recorded (benchmarks time another
+    solver in step with the co-simulation).
 
     Returns the summary dict (also in ``summary.json``): ``method`` "cosim", ``scheme``,
     ``H``, ``dt``, ``tol``, ``status`` ("stable", "unstable", "not-converged", "failed",
@@ -549,7 +556,7 @@ def run_cosim(scenario_path: str | Path, overrides: Sequence[str] = (),
     try:
         result = master.run(spec, tol=tol, max_iter=max_iter, extrapolation=extrapolation,
                             on_nonconvergence=on_nonconvergence, callback=callback,
-                            **dict(master_options or {}))
+                            **{**COSIM_MASTER_OPTIONS, **dict(master_options or {})})
     except MasterError as exc:
         writer.close(completed=False, error=str(exc), status="failed", **facts)
         raise CosimError(str(exc)) from None
