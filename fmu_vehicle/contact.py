@@ -152,7 +152,7 @@ class CreepLaw:
 
     def linear_forces(self, N, xi_x, xi_y, xi_sp):
         """Kalker linear (Fx, Fy, Mz) for normal force N > 0 (N, N, N·m)."""
-        n13 = np.cbrt(N)
+        n13 = N ** (1.0 / 3.0)           # complex-safe: the complex-step references use it
         f11 = self.k11 * n13**2
         f22 = self.k22 * n13**2
         f23 = self.k23 * N
