@@ -31,7 +31,7 @@ how each FMU treats its inputs inside the macro step (e.g. linear interpolation)
 Interface Jacobians (scheme ``iterative:jacobian``): FMI 2.0 co-simulation has no standard
 way to hand out the partial derivatives of outputs with respect to inputs (directional
 derivatives are optional, and pythonfmu does not implement them), so an FMU may declare them as
-outputs named ``'d(<output>)/d(<input>)'`` (:func:`orchestrator.coupling.partial_name`): the
+outputs named ``'d(<output>)/d(<input>)'`` (:mod:`orchestrator.partials`): the
 derivative of ``<output>`` after the last doStep with respect to ``<input>`` of that step.
 Undeclared pairs count as zero. The master chains them along the sweep order into dG/dx and
 runs Newton on the interface (the idea of Sicklinger et al. 2014, "Interface Jacobian-based

@@ -474,7 +474,7 @@ class CoSimSlave(Fmi2Slave):
                       p.unit if p.kind == "Real" else None)
         nw = self.n_wheelsets
         self._fast_in: dict[int, tuple[int, int]] = {}   # vr → (INPUTS index, flat index)
-        self._write_plans: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray] | None] = {}
+        self._write_plans: dict[tuple[int, ...], np.ndarray | None] = {}  # (n, 2) per list
         for q, port in enumerate(self.INPUTS):
             arr = self._inputs[port.key]
             for name, idx in port.names(nw):
