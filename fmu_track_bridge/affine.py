@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from . import kernels
 from .stepping import Prediction, TrackBridgeStepper, Window, _Contacts
 
 
@@ -81,12 +82,11 @@ def D_from_columns(tb: TrackBridgeStepper, p1: Prediction, p2: Prediction) -> np
     nc = ct1.load.shape[0]
     rr = np.maximum(w.row_of[ct2.rows], 0)
     cols = ct1.cols
-    R, P = rr.shape[1], cols.shape[1]
+    eye = np.eye(5)
 
-    def fields(A: np.ndarray) -> np.ndarray:
-        sub = A[rr.reshape(-1)[:, None], cols.reshape(-1)[None, :]].reshape(nc, R, nc, P)
-        T = np.einsum("crdp,dfp->crdf", sub, ct1.LW)
-        return np.einsum("ckr,crdf->kcdf", ct2.W, T).reshape(5, nc, 2 * nc)
+    def fields(A: np.ndarray) -> np.ndarray:    # the 5 fields at ct2 of ct1's unit loads
+        return kernels.contact_compliance(A, rr, cols, ct2.W, ct1.LW, eye).reshape(
+            5, nc, 2 * nc)
 
     gz, gx = fields(w.Z), fields(w.X)
     a1, s = tb.c["a1"], tb.speed

@@ -47,6 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
+
 CHANNELS = ("vertical", "cross_level", "alignment", "gauge")
 RAILS = ("z_left", "z_right", "y_left", "y_right")
 SPECTRA = ("none", "german_low", "german_high", "chinese", "file")
@@ -276,6 +278,19 @@ class Irregularity:
             return (-math.inf, math.inf)
         return float(self.x[0]), float(self.x[-1])
 
+    def arrays(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The profiles of RAILS at positions ``x`` (m, shape (n,)) and their slopes: two
+        arrays (4, n) in m and m/m (what :meth:`evaluate` returns, without the dict).
+        Raises ValueError for x outside :attr:`x_range`."""
+        x = np.ascontiguousarray(x, dtype=float)
+        if self.x is None:
+            return np.zeros((4, x.size)), np.zeros((4, x.size))
+        xs = self.x
+        if not (np.isfinite(x).all() and x.min() >= xs[0] and x.max() <= xs[-1]):
+            raise ValueError(f"irregularity evaluated outside its range [{xs[0]}, {xs[-1]}] m")
+        assert self.values is not None and self.slopes is not None
+        return kernels.hermite_profile(xs, self.values, self.slopes, x)
+
     def evaluate(self, x: np.ndarray) -> dict[str, np.ndarray]:
         """Rail irregularities at positions ``x`` (m, any shape).
 
@@ -284,27 +299,7 @@ class Irregularity:
         move at ``v·slope``. Raises ValueError for x outside :attr:`x_range`.
         """
         x = np.asarray(x, dtype=float)
-        if self.x is None:
-            z = np.zeros_like(x)
-            return {k: z.copy() for k in RAILS + tuple(r + "_dx" for r in RAILS)}
-        xs = self.x
-        if np.any(~np.isfinite(x)) or np.any(x < xs[0]) or np.any(x > xs[-1]):
-            raise ValueError(f"irregularity evaluated outside its range [{xs[0]}, {xs[-1]}] m")
-        flat = x.ravel()
-        e = np.clip(np.searchsorted(xs, flat, side="right") - 1, 0, xs.size - 2)
-        L = xs[e + 1] - xs[e]
-        t = (flat - xs[e]) / L
-        t2 = t * t
-        # Cubic Hermite basis (value at e, slope at e, value at e+1, slope at e+1) and d/dx.
-        b0 = np.stack([1 - 3 * t2 + 2 * t2 * t, L * (t - 2 * t2 + t2 * t),
-                       3 * t2 - 2 * t2 * t, L * (t2 * t - t2)])
-        b1 = np.stack([(6 * t2 - 6 * t) / L, 1 - 4 * t + 3 * t2, (6 * t - 6 * t2) / L,
-                       3 * t2 - 2 * t])
-        assert self.values is not None and self.slopes is not None
-        nodal = np.stack([self.values[:, e], self.slopes[:, e], self.values[:, e + 1],
-                          self.slopes[:, e + 1]], axis=1)  # (4 rails, 4 basis, n)
-        val = nodal[:, 0] * b0[0] + nodal[:, 1] * b0[1] + nodal[:, 2] * b0[2] + nodal[:, 3] * b0[3]
-        der = nodal[:, 0] * b1[0] + nodal[:, 1] * b1[1] + nodal[:, 2] * b1[2] + nodal[:, 3] * b1[3]
+        val, der = self.arrays(x.ravel())
         out = {}
         for c, name in enumerate(RAILS):
             out[name] = val[c].reshape(x.shape)
@@ -377,17 +372,29 @@ def write_csv_profile(path: str, x: np.ndarray, profile: dict[str, np.ndarray]) 
 FADE_IN_LENGTH = 20.0
 
 
-def fade_in(evaluate, x0: float, length: float = FADE_IN_LENGTH):
-    """``evaluate`` (x → dict of rail profiles and their ``*_dx`` slopes) multiplied by a
-    smooth ramp w(x): 0 before x0, 1 after x0 + length (w = sin² of the position in the
-    ramp); slopes by the product rule."""
-    def f(x: np.ndarray) -> dict[str, np.ndarray]:
-        x = np.asarray(x, dtype=float)
-        s = np.clip((x - x0) / length, 0.0, 1.0)
+class FadeIn:
+    """An irregularity faded in by a smooth ramp w(x): 0 before x0, 1 after x0 + length
+    (w = sin² of the position in the ramp); slopes by the product rule. Called like
+    :meth:`Irregularity.evaluate` (a dict of profiles and ``*_dx`` slopes); ``arrays`` as
+    :meth:`Irregularity.arrays` when the profile has it."""
+
+    def __init__(self, evaluate, x0: float, length: float = FADE_IN_LENGTH) -> None:
+        self.evaluate, self.x0, self.length = evaluate, float(x0), float(length)
+        owner = getattr(evaluate, "__self__", None)
+        #: the profile's array evaluation (None for a plain function)
+        self._arrays = getattr(owner, "arrays", None)
+
+    def _ramp(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = np.clip((x - self.x0) / self.length, 0.0, 1.0)
         w = np.sin(0.5 * np.pi * s) ** 2
         inside = (s > 0) & (s < 1)
-        dw = np.where(inside, 0.5 * np.pi / length * np.sin(np.pi * s), 0.0)
-        d = evaluate(x)
+        dw = np.where(inside, 0.5 * np.pi / self.length * np.sin(np.pi * s), 0.0)
+        return w, dw
+
+    def __call__(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        x = np.asarray(x, dtype=float)
+        w, dw = self._ramp(x)
+        d = self.evaluate(x)
         out = {}
         for k, val in d.items():
             if k.endswith("_dx"):
@@ -395,4 +402,22 @@ def fade_in(evaluate, x0: float, length: float = FADE_IN_LENGTH):
             else:
                 out[k] = w * val
         return out
-    return f
+
+    @property
+    def has_arrays(self) -> bool:
+        return self._arrays is not None
+
+    def arrays(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(values, slopes), each (4, n), of RAILS at x (n,), faded in."""
+        if self._arrays is None:
+            raise TypeError("the faded profile has no array evaluation")
+        x = np.asarray(x, dtype=float)
+        w, dw = self._ramp(x)
+        val, der = self._arrays(x)
+        return w * val, w * der + dw * val
+
+
+def fade_in(evaluate, x0: float, length: float = FADE_IN_LENGTH) -> FadeIn:
+    """``evaluate`` (x → dict of rail profiles and their ``*_dx`` slopes) multiplied by a
+    smooth ramp w(x): 0 before x0, 1 after x0 + length (:class:`FadeIn`)."""
+    return FadeIn(evaluate, x0, length)

@@ -54,6 +54,120 @@ def history_terms_reference(u: np.ndarray, v: np.ndarray, a: np.ndarray,
     return a0 * u + a2 * v + a3 * a, a1 * u + a4 * v + a5 * a
 
 
+def contact_compliance_reference(X: np.ndarray, rr: np.ndarray, cols: np.ndarray,
+                                 W: np.ndarray, LW: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """The compliance S (5·nc, 2·nc) of the rail outputs at nc contacts to their forces.
+
+    ``X`` (rows, k) the window's compliance columns K*⁻¹e_d on its stored rows; ``rr``
+    (nc, R) the rows of X the outputs of contact c read and ``W`` (nc, 5, R) the weights of
+    the 5 fields on them; ``cols`` (nc, P) the columns of X of the DOFs contact d loads and
+    ``LW`` (nc, 2, P) the weights of its [Fz, Fy] on them; ``L`` (5, 5) maps the fields to
+    the rail outputs. S[(k, c), (d, F)] = Σ_f L[k, f] Σ_r W[c, f, r] Σ_p X[rr[c, r],
+    cols[d, p]] LW[d, F, p]; rows ordered (output, contact), columns (contact, force).
+    """
+    nc, R = rr.shape
+    P = cols.shape[1]
+    T = X[rr.reshape(-1)[:, None], cols.reshape(-1)[None, :]]          # (nc·R, nc·P)
+    T = T.reshape(nc * R, nc, P).transpose(1, 0, 2) @ LW.transpose(0, 2, 1)
+    T = T.reshape(nc, nc, R, 2).transpose(1, 2, 0, 3).reshape(nc, R, 2 * nc)
+    Sg = (W @ T).transpose(1, 0, 2).reshape(5, nc * nc * 2)          # (field, c, d, F)
+    return (L @ Sg).reshape(5 * nc, 2 * nc)
+
+
+def gather_dot_reference(X: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                         f: np.ndarray) -> np.ndarray:
+    """Σ_k X[rows, cols[k]]·f[k]: the columns ``cols`` of X on ``rows`` weighted by f."""
+    return X[rows][:, cols] @ f
+
+
+def hermite_profile_reference(xs: np.ndarray, values: np.ndarray, slopes: np.ndarray,
+                              x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Piecewise cubic Hermite interpolation of k profiles sampled at the grid ``xs`` (n,)
+    with ``values`` and ``slopes`` (k, n), at ``x`` (m,) inside the grid: (value, d/dx),
+    each (k, m). Point x in [xs[e], xs[e+1]) uses interval e (the last interval at the
+    grid's end)."""
+    e = np.clip(np.searchsorted(xs, x, side="right") - 1, 0, xs.size - 2)
+    L = xs[e + 1] - xs[e]
+    t = (x - xs[e]) / L
+    t2 = t * t
+    b0 = np.stack([1 - 3 * t2 + 2 * t2 * t, L * (t - 2 * t2 + t2 * t),
+                   3 * t2 - 2 * t2 * t, L * (t2 * t - t2)])
+    b1 = np.stack([(6 * t2 - 6 * t) / L, 1 - 4 * t + 3 * t2, (6 * t - 6 * t2) / L,
+                   3 * t2 - 2 * t])
+    nodal = np.stack([values[:, e], slopes[:, e], values[:, e + 1], slopes[:, e + 1]],
+                     axis=1)                                      # (k, 4 basis, m)
+    val = nodal[:, 0] * b0[0] + nodal[:, 1] * b0[1] + nodal[:, 2] * b0[2] + nodal[:, 3] * b0[3]
+    der = nodal[:, 0] * b1[0] + nodal[:, 1] * b1[1] + nodal[:, 2] * b1[2] + nodal[:, 3] * b1[3]
+    return val, der
+
+
+#: element-local DOFs (of 12) of a 3-D beam element: vertical bending (uz, ry at both nodes,
+#: with the sign flips of uz' = −ry), lateral bending (uy, rz), torsion rx
+#: (fmu_track_bridge.elements.beam)
+W_LOCAL = np.array([2, 4, 8, 10])
+V_LOCAL = np.array([1, 5, 7, 11])
+FLIP = np.array([1.0, -1.0, 1.0, -1.0])
+RX = 3
+
+
+def contact_tables_reference(x: np.ndarray, x1: np.ndarray, x2: np.ndarray, base: np.ndarray,
+                             off: np.ndarray, dy: np.ndarray, fixed: np.ndarray,
+                             pos: np.ndarray, row_local: np.ndarray, load_local: np.ndarray
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Interpolation tables of the 2·nw contacts at x (nw,), ordered (wheelset, side).
+
+    Side s runs on the beam elements ``off[s] … off[s+1] − 1`` of the tables ``x1``, ``x2``
+    (start and end x, m, sorted) and ``base`` (first global DOF; 12 DOFs follow), at the
+    lateral offset ``dy[s]`` (m) from the beam axis. A contact off every element (or over a
+    gap) gets zero weights, and so do supported DOFs (``fixed``). ``pos`` maps global DOFs
+    to window positions (−1 outside). Returns ``rows`` (nc, R) and ``W`` (nc, 5, R): the
+    window positions of ``row_local`` and the weights of the fields (uz, uz', uy, uy', rx)
+    on them; ``load`` (nc, P) and ``LW`` (nc, 2, P) likewise for ``load_local`` and the
+    weights of [Fz, Fy]; and whether a weighted DOF lies outside the window.
+    """
+    nw = x.size
+    nc = 2 * nw
+    e_all = np.empty(nc, dtype=np.int64)
+    L = np.empty(nc)
+    xi = np.empty(nc)
+    inside = np.empty(nc, dtype=bool)
+    dys = np.empty(nc)
+    for s in range(2):
+        a, b = int(off[s]), int(off[s + 1])
+        t1, t2 = x1[a:b], x2[a:b]
+        e = np.clip(np.searchsorted(t1, x, side="right") - 1, 0, b - a - 1)
+        inside[s::2] = (x >= t1[e]) & (x <= t2[e])
+        L[s::2] = t2[e] - t1[e]
+        xi[s::2] = np.clip((x - t1[e]) / L[s::2], 0.0, 1.0)
+        e_all[s::2] = a + e
+        dys[s::2] = dy[s]
+    x2_ = xi * xi
+    x3 = x2_ * xi
+    h0 = np.stack([1 - 3 * x2_ + 2 * x3, L * (xi - 2 * x2_ + x3), 3 * x2_ - 2 * x3,
+                   L * (x3 - x2_)], axis=1)
+    h1 = np.stack([(6 * x2_ - 6 * xi) / L, 1 - 4 * xi + 3 * x2_, (6 * xi - 6 * x2_) / L,
+                   3 * x2_ - 2 * xi], axis=1)
+    Wf = np.zeros((nc, 5, 12))
+    Wf[:, 0, W_LOCAL] = h0 * FLIP
+    Wf[:, 1, W_LOCAL] = h1 * FLIP
+    Wf[:, 2, V_LOCAL] = h0
+    Wf[:, 3, V_LOCAL] = h1
+    Wf[:, 4, RX], Wf[:, 4, 6 + RX] = 1.0 - xi, xi
+    Wf[:, 0, RX] += (1.0 - xi) * dys              # running line off the axis: uz += rx·dy
+    Wf[:, 0, 6 + RX] += xi * dys
+    Wf[:, 1, RX] += -dys / L
+    Wf[:, 1, 6 + RX] += dys / L
+    g = base[e_all][:, None] + np.arange(12)[None, :]
+    Wf[~inside] = 0.0
+    Wf *= ~fixed[g][:, None, :]
+    dofs = pos[g]
+    used = np.any(Wf != 0.0, axis=1)
+    bad = bool(np.any(dofs[used] < 0))
+    dofs = np.where(dofs < 0, 0, dofs)
+    return (dofs[:, row_local], Wf[:, :, row_local], dofs[:, load_local],
+            Wf[:, [0, 2]][:, :, load_local], bad)
+
+
 if COMPILED:
     @njit(cache=True)
     def _scatter(u, ptr, idx, val, slots, w):       # pragma: no cover - compiled
@@ -86,6 +200,154 @@ if COMPILED:
             c[i] = a1 * u[i] + a4 * v[i] + a5 * a[i]
         return m, c
 
+    @njit(cache=True)
+    def _compliance(X, rr, cols, W, LW, L):         # pragma: no cover - compiled
+        nc, R = rr.shape
+        P = cols.shape[1]
+        Sg = np.zeros((5, nc, 2 * nc))
+        acc = np.empty((R, 2))
+        for d in range(nc):
+            for c in range(nc):
+                for r in range(R):          # Σ_p X[rr[c, r], cols[d, p]]·LW[d, F, p]
+                    row = rr[c, r]
+                    s0 = 0.0
+                    s1 = 0.0
+                    for p in range(P):
+                        x = X[row, cols[d, p]]
+                        s0 += x * LW[d, 0, p]
+                        s1 += x * LW[d, 1, p]
+                    acc[r, 0] = s0
+                    acc[r, 1] = s1
+                for f in range(5):
+                    g0 = 0.0
+                    g1 = 0.0
+                    for r in range(R):
+                        g0 += W[c, f, r] * acc[r, 0]
+                        g1 += W[c, f, r] * acc[r, 1]
+                    Sg[f, c, 2 * d] = g0
+                    Sg[f, c, 2 * d + 1] = g1
+        S = np.zeros((5, nc, 2 * nc))
+        for k in range(5):
+            for f in range(5):
+                lk = L[k, f]
+                if lk != 0.0:
+                    S[k] += lk * Sg[f]
+        return S.reshape(5 * nc, 2 * nc)
+
+    @njit(cache=True)
+    def _gather_dot(X, rows, cols, f):               # pragma: no cover - compiled
+        out = np.zeros(rows.size)
+        for i in range(rows.size):
+            r = rows[i]
+            s = 0.0
+            for k in range(cols.size):
+                s += X[r, cols[k]] * f[k]
+            out[i] = s
+        return out
+
+    @njit(cache=True)
+    def _hermite_profile(xs, values, slopes, x):     # pragma: no cover - compiled
+        k, m = values.shape[0], x.size
+        val = np.empty((k, m))
+        der = np.empty((k, m))
+        last = xs.size - 2
+        for j in range(m):
+            e = min(max(np.searchsorted(xs, x[j], side="right") - 1, 0), last)
+            L = xs[e + 1] - xs[e]
+            t = (x[j] - xs[e]) / L
+            t2 = t * t
+            b00, b01 = 1 - 3 * t2 + 2 * t2 * t, L * (t - 2 * t2 + t2 * t)
+            b02, b03 = 3 * t2 - 2 * t2 * t, L * (t2 * t - t2)
+            b10, b11 = (6 * t2 - 6 * t) / L, 1 - 4 * t + 3 * t2
+            b12, b13 = (6 * t - 6 * t2) / L, 3 * t2 - 2 * t
+            for i in range(k):
+                n0, n1 = values[i, e], slopes[i, e]
+                n2, n3 = values[i, e + 1], slopes[i, e + 1]
+                val[i, j] = n0 * b00 + n1 * b01 + n2 * b02 + n3 * b03
+                der[i, j] = n0 * b10 + n1 * b11 + n2 * b12 + n3 * b13
+        return val, der
+
+    @njit(cache=True)
+    def _contact_tables(x, x1, x2, base, off, dy, fixed, pos, row_local, load_local):
+        nw = x.size                                  # pragma: no cover - compiled
+        nc = 2 * nw
+        R, P = row_local.size, load_local.size
+        rows = np.zeros((nc, R), dtype=np.int64)
+        Wr = np.zeros((nc, 5, R))
+        load = np.zeros((nc, P), dtype=np.int64)
+        LW = np.zeros((nc, 2, P))
+        Wf = np.zeros((5, 12))
+        h0 = np.empty(4)
+        h1 = np.empty(4)
+        bad = False
+        for c in range(nc):
+            s = c % 2
+            a, b = off[s], off[s + 1]
+            xc = x[c // 2]
+            e = a + min(max(np.searchsorted(x1[a:b], xc, side="right") - 1, 0), b - a - 1)
+            ins = x1[e] <= xc <= x2[e]
+            L = x2[e] - x1[e]
+            xi = min(max((xc - x1[e]) / L, 0.0), 1.0)
+            d = dy[s]
+            x2_ = xi * xi
+            x3 = x2_ * xi
+            h0[0], h0[1] = 1 - 3 * x2_ + 2 * x3, L * (xi - 2 * x2_ + x3)
+            h0[2], h0[3] = 3 * x2_ - 2 * x3, L * (x3 - x2_)
+            h1[0], h1[1] = (6 * x2_ - 6 * xi) / L, 1 - 4 * xi + 3 * x2_
+            h1[2], h1[3] = (6 * xi - 6 * x2_) / L, 3 * x2_ - 2 * xi
+            Wf[:] = 0.0
+            if ins:
+                for k in range(4):
+                    Wf[0, W_LOCAL[k]] = h0[k] * FLIP[k]
+                    Wf[1, W_LOCAL[k]] = h1[k] * FLIP[k]
+                    Wf[2, V_LOCAL[k]] = h0[k]
+                    Wf[3, V_LOCAL[k]] = h1[k]
+                Wf[4, RX], Wf[4, 6 + RX] = 1.0 - xi, xi
+                Wf[0, RX] += (1.0 - xi) * d
+                Wf[0, 6 + RX] += xi * d
+                Wf[1, RX] += -d / L
+                Wf[1, 6 + RX] += d / L
+            g0 = base[e]
+            for j in range(12):
+                if fixed[g0 + j]:
+                    for f in range(5):
+                        Wf[f, j] = 0.0
+                used = False
+                for f in range(5):
+                    if Wf[f, j] != 0.0:
+                        used = True
+                if used and pos[g0 + j] < 0:
+                    bad = True
+            for k in range(R):
+                j = row_local[k]
+                rows[c, k] = max(pos[g0 + j], 0)
+                for f in range(5):
+                    Wr[c, f, k] = Wf[f, j]
+            for k in range(P):
+                j = load_local[k]
+                load[c, k] = max(pos[g0 + j], 0)
+                LW[c, 0, k] = Wf[0, j]
+                LW[c, 1, k] = Wf[2, j]
+        return rows, Wr, load, LW, bad
+
+    def contact_tables(x: np.ndarray, x1: np.ndarray, x2: np.ndarray, base: np.ndarray,
+                       off: np.ndarray, dy: np.ndarray, fixed: np.ndarray, pos: np.ndarray,
+                       row_local: np.ndarray, load_local: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+        return _contact_tables(x, x1, x2, base, off, dy, fixed, pos, row_local, load_local)
+
+    def hermite_profile(xs: np.ndarray, values: np.ndarray, slopes: np.ndarray,
+                        x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _hermite_profile(xs, values, slopes, x)
+
+    def contact_compliance(X: np.ndarray, rr: np.ndarray, cols: np.ndarray, W: np.ndarray,
+                           LW: np.ndarray, L: np.ndarray) -> np.ndarray:
+        return _compliance(X, rr, cols, W, LW, L)
+
+    def gather_dot(X: np.ndarray, rows: np.ndarray, cols: np.ndarray, f: np.ndarray
+                   ) -> np.ndarray:
+        return _gather_dot(X, rows, cols, f)
+
     def scatter_columns(u: np.ndarray, ptr: np.ndarray, idx: np.ndarray, val: np.ndarray,
                         slots: np.ndarray, w: np.ndarray) -> None:
         _scatter(u, ptr, idx, val, slots, w)
@@ -104,3 +366,7 @@ else:                                               # pragma: no cover
     scatter_columns = scatter_columns_reference
     newmark_velocity_acceleration = newmark_velocity_acceleration_reference
     history_terms = history_terms_reference
+    contact_compliance = contact_compliance_reference
+    gather_dot = gather_dot_reference
+    hermite_profile = hermite_profile_reference
+    contact_tables = contact_tables_reference

@@ -69,6 +69,7 @@ class TrackBridgeModel:
         mask[self.fixed] = False
         self.free = np.flatnonzero(mask)
         self.rayleigh = (0.0, 0.0)
+        self._contact_elements: tuple | None = None
 
     @classmethod
     def from_params(cls, sc: dict) -> TrackBridgeModel:
@@ -163,24 +164,30 @@ class TrackBridgeModel:
         return self.bridge.interp(x, component, dy=self.NO_TRACK_RAIL_Y[side] - g.y,
                                   deriv=deriv)
 
-    def contact_locate(self, side: int, x: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-        """Element of the running line of ``side`` under each x: ``(base, L, xi, inside,
-        dy)`` — first global DOF of the element (12 DOFs follow), its length (m), the local
-        coordinate, the inside-mask and the lateral offset (m) of the running line from the
-        beam axis (the kernel of :meth:`contact_interp`)."""
-        x = np.atleast_1d(np.asarray(x, dtype=float))
-        if self.track is not None:
-            line = self.track.rails[side]
-            e, xi, inside = line.locate(x)
-            return (line.dof0 + 6 * e, line.x_nodes[e + 1] - line.x_nodes[e], xi, inside,
-                    0.0)
-        x1, x2, base = self.bridge._element_table()
-        e = np.clip(np.searchsorted(x1, x, side="right") - 1, 0, x1.size - 1)
-        inside = (x >= x1[e]) & (x <= x2[e])
-        L = x2[e] - x1[e]
-        xi = np.clip((x - x1[e]) / L, 0.0, 1.0)
-        return base[e], L, xi, inside, self.NO_TRACK_RAIL_Y[side] - self.bridge.girders[0].y
+    def contact_elements(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                        np.ndarray]:
+        """The beam elements the running lines of both sides lie on: ``(x1, x2, base, off,
+        dy)`` — start and end x (m) and first global DOF (12 DOFs follow) of every element,
+        side s using elements ``off[s] … off[s+1] − 1`` (sorted by x), and the lateral
+        offset ``dy[s]`` (m) of the running line from the beam axis (the rail centroid on a
+        slab track; without a track the girder's deck under the rail line, rigidly linked,
+        so roll adds rx·dy to uz). Cached; the input of ``kernels.contact_tables``."""
+        if self._contact_elements is None:
+            if self.track is not None:
+                rails = self.track.rails
+                x1 = [r.x_nodes[:-1] for r in rails]
+                x2 = [r.x_nodes[1:] for r in rails]
+                base = [r.element_dofs()[:, 0] for r in rails]
+                dy = np.zeros(2)
+            else:
+                t = self.bridge._element_table()
+                x1, x2, base = [t[0]] * 2, [t[1]] * 2, [t[2]] * 2
+                y0 = self.bridge.girders[0].y
+                dy = np.array([self.NO_TRACK_RAIL_Y[0] - y0, self.NO_TRACK_RAIL_Y[1] - y0])
+            off = np.array([0, x1[0].size, x1[0].size + x1[1].size], dtype=np.int64)
+            self._contact_elements = (np.concatenate(x1), np.concatenate(x2),
+                                      np.concatenate(base).astype(np.int64), off, dy)
+        return self._contact_elements
 
     def contact_dofs(self) -> np.ndarray:
         """Every DOF a contact interpolation can touch (the rails, or the girders)."""

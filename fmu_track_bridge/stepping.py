@@ -39,8 +39,8 @@ import numpy as np
 
 from . import kernels
 from .columns import SparseColumns
-from .elements.beam import _FLIP, _V_LOCAL, _W_LOCAL, RX, RY, RZ, UY, UZ, hermite
-from .irregularity import Irregularity, fade_in
+from .elements.beam import RX, RY, RZ, UY, UZ
+from .irregularity import FadeIn, Irregularity, fade_in
 from .model import TrackBridgeModel
 from .newmark import factorize
 
@@ -659,46 +659,31 @@ class TrackBridgeStepper:
 
     # ------------------------------------------------------------------ contacts
     def _contact_tables(self, w: Window, x: np.ndarray) -> _Contacts:
-        """Interpolation weights of the contacts at x in window positions (see _Contacts)."""
-        nw = self.n_wheelsets
-        base = np.empty(2 * nw, dtype=np.int64)
-        L, xi, dy = np.empty(2 * nw), np.empty(2 * nw), np.empty(2 * nw)
-        inside = np.empty(2 * nw, dtype=bool)
-        for s in range(2):                      # contacts ordered (wheelset, side)
-            b_, L_, xi_, in_, dy_ = self.model.contact_locate(s, x)
-            base[s::2], L[s::2], xi[s::2], inside[s::2], dy[s::2] = b_, L_, xi_, in_, dy_
-        # the fields of interp_elements (uz, uz', uy, uy', rx), filled in one pass
-        Wf = np.zeros((2 * nw, 5, 12))
-        h0, h1 = hermite(xi, L, 0), hermite(xi, L, 1)
-        Wf[:, 0, _W_LOCAL] = h0 * _FLIP
-        Wf[:, 1, _W_LOCAL] = h1 * _FLIP
-        Wf[:, 2, _V_LOCAL] = h0
-        Wf[:, 3, _V_LOCAL] = h1
-        Wf[:, 4, RX], Wf[:, 4, 6 + RX] = 1.0 - xi, xi
-        if np.any(dy):                          # running line off the axis: uz += rx·dy
-            Wf[:, 0, RX], Wf[:, 0, 6 + RX] = (1.0 - xi) * dy, xi * dy
-            Wf[:, 1, RX], Wf[:, 1, 6 + RX] = -dy / L, dy / L
-        g = base[:, None] + np.arange(12)[None, :]
-        # off the structure (or over a gap between girders): no load, no displacement;
-        # on supported DOFs (held at zero): no contribution
-        Wf[~inside] = 0.0
-        Wf *= ~self._fixed[g][:, None, :]
-        dofs = w.pos[g]                                               # (nc, 12)
-        used = np.any(Wf != 0.0, axis=1)
-        if np.any(dofs[used] < 0):
+        """Interpolation weights of the contacts at x in window positions (see _Contacts):
+        off the structure (or over a gap between girders) no load and no displacement, on
+        supported DOFs (held at zero) no contribution."""
+        x1, x2, base, off, dy = self.model.contact_elements()
+        rows, W, load, LW, bad = kernels.contact_tables(
+            np.ascontiguousarray(x, dtype=float), x1, x2, base, off, dy, self._fixed, w.pos,
+            self._row_local, self._load_local)
+        if bad:
             raise RuntimeError(
                 f"a wheel at x = {x.min():.3f} … {x.max():.3f} m is outside the "
                 f"truncation window [{w.lo:.2f}, {w.hi:.2f}] m")
-        dofs = np.where(dofs < 0, 0, dofs)
-        return _Contacts(dofs[:, self._row_local], Wf[:, :, self._row_local],
-                         dofs[:, self._load_local], Wf[:, [0, 2]][:, :, self._load_local])
+        return _Contacts(rows, W, load, LW)
 
     def _irregularity(self, x: np.ndarray) -> np.ndarray:
         """(4, nw, 2): z, dz/dx, y, dy/dx of the irregularity at the contacts."""
         out = np.zeros((4, self.n_wheelsets, 2))
-        if self.irregularity is None:
+        prof = self.irregularity
+        if prof is None:
             return out
-        d = self.irregularity(x)
+        if isinstance(prof, FadeIn) and prof.has_arrays:
+            val, der = prof.arrays(x)                   # (RAILS, nw)
+            out[0], out[1] = val[0:2].T, der[0:2].T
+            out[2], out[3] = val[2:4].T, der[2:4].T
+            return out
+        d = prof(x)
         for s, side in enumerate(("left", "right")):
             for k, key in enumerate((f"z_{side}", f"z_{side}_dx", f"y_{side}",
                                      f"y_{side}_dx")):
@@ -754,19 +739,13 @@ class TrackBridgeStepper:
             w.stats["step_solves"] += 1
             self._free_cache = ((self._version, w), u_free)
         ct = self._contact_tables(w, x)
-        nc = 2 * self.n_wheelsets
         # compliance of the fields to F: G K*⁻¹ Bᵀ from the cached columns K*⁻¹ e_d
         used = np.any(ct.LW != 0.0, axis=1)
         cols = np.zeros(ct.load.shape, dtype=np.int64)
         cols[used] = w.columns(ct.load[used])
         ct.cols = cols
         rr = np.maximum(w.row_of[ct.rows], 0)
-        R, P = rr.shape[1], ct.load.shape[1]
-        T = w.X[rr.reshape(-1)[:, None], cols.reshape(-1)[None, :]]      # (nc·R, nc·P)
-        T = T.reshape(nc * R, nc, P).transpose(1, 0, 2) @ ct.LW.transpose(0, 2, 1)
-        T = T.reshape(nc, nc, R, 2).transpose(1, 2, 0, 3).reshape(nc, R, 2 * nc)
-        Sg = (ct.W @ T).transpose(1, 0, 2).reshape(5, nc * nc * 2)     # (field, c, d, F)
-        S = (self._L @ Sg).reshape(5 * nc, 2 * nc)
+        S = kernels.contact_compliance(w.X, rr, cols, ct.W, ct.LW, self._L)
         r = ct.rows                       # the velocities' old-state term at the contacts
         gq = ct.fields_of(-c["a1"] * u[r] - c["a4"] * v[r] - c["a5"] * a[r])
         r0 = self._outputs(ct.fields(u_free), gq, self._irregularity(x))
@@ -901,7 +880,8 @@ class TrackBridgeStepper:
             w.W_mon = self.W[:, w.dofs[w.mon_dofs]].tocsr()
         f = np.einsum("cFp,cF->cp", ct.LW, F.reshape(-1, 2))         # (nc, P) DOF loads
         m = w.mon_dofs
-        u1 = p.u_free[m] + w.X[w.mon_rows][:, ct.cols.ravel()] @ f.ravel()
+        u1 = p.u_free[m] + kernels.gather_dot(w.X, w.mon_rows, ct.cols.ravel(),
+                                              f.ravel())
         c = self.c
         a1 = c["a0"] * (u1 - self._uw[m]) - c["a2"] * self._vw[m] - c["a3"] * self._aw[m]
         return np.where(self.is_acc, w.W_mon @ a1, w.W_mon @ u1 + self._mon_hold)

@@ -51,6 +51,112 @@ def test_scatter_and_newmark_kernels_equal_their_references():
         np.testing.assert_array_equal(g, r)
 
 
+def test_compliance_and_gather_kernels_equal_their_references():
+    """The compliance block S of 6 contacts (R = 10 output rows, P = 8 load DOFs each) from
+    random columns, and the weighted gather, against the numpy references; S also against
+    its definition written out as nested sums."""
+    rng = np.random.default_rng(11)
+    nc, R, P = 6, 10, 8
+    X = rng.normal(size=(300, 70))
+    rr = rng.integers(0, 300, (nc, R))
+    cols = rng.integers(0, 70, (nc, P))
+    W = rng.normal(size=(nc, 5, R))
+    LW = rng.normal(size=(nc, 2, P))
+    L = rng.normal(size=(5, 5)) * (rng.random((5, 5)) < 0.5)
+    got = kernels.contact_compliance(X, rr, cols, W, LW, L)
+    want = kernels.contact_compliance_reference(X, rr, cols, W, LW, L)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    k, c, d, F = 3, 4, 1, 1
+    direct = sum(L[k, f] * W[c, f, r] * X[rr[c, r], cols[d, p]] * LW[d, F, p]
+                 for f in range(5) for r in range(R) for p in range(P))
+    assert got[k * nc + c, 2 * d + F] == pytest.approx(direct, rel=1e-12, abs=1e-12)
+    rows = rng.integers(0, 300, 40)
+    f = rng.normal(size=cols.size)
+    np.testing.assert_allclose(kernels.gather_dot(X, rows, cols.ravel(), f),
+                               kernels.gather_dot_reference(X, rows, cols.ravel(), f),
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(kernels.gather_dot(X, rows, cols.ravel(), f),
+                               [sum(X[i, j] * fk for j, fk in zip(cols.ravel(), f))
+                                for i in rows], rtol=1e-12, atol=1e-12)
+
+
+def test_hermite_profile_kernel_equals_scipy_and_the_reference():
+    """Irregularity interpolation: the compiled kernel against scipy's CubicHermiteSpline
+    (an independent implementation of the same interpolant), the numpy reference, and
+    the grid's end points (x = xs[0], x = xs[-1] use the first and last interval)."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    rng = np.random.default_rng(5)
+    xs = np.cumsum(rng.uniform(0.1, 0.4, 60))
+    values, slopes = rng.normal(size=(2, 4, 60)) * 1e-3
+    x = np.concatenate([[xs[0], xs[-1]], rng.uniform(xs[0], xs[-1], 200), xs[10:13]])
+    val, der = kernels.hermite_profile(xs, values, slopes, x)
+    ref_val, ref_der = kernels.hermite_profile_reference(xs, values, slopes, x)
+    spline = CubicHermiteSpline(xs, values, slopes, axis=1)
+    for got, ref, indep in ((val, ref_val, spline(x)), (der, ref_der, spline(x, 1))):
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(got, indep, rtol=1e-9, atol=1e-15)
+
+
+def test_irregularity_arrays_equal_the_dict_evaluation():
+    """The stepper's array path (FadeIn.arrays) against the dict path, across the fade-in
+    ramp (before, inside, after)."""
+    from fmu_track_bridge.irregularity import RAILS, Irregularity, fade_in
+
+    irr = Irregularity.from_spectrum("german_low", (-10.0, 90.0), seed=4)
+    f = fade_in(irr.evaluate, 5.0, 20.0)
+    x = np.linspace(-5.0, 60.0, 131)
+    val, der = f.arrays(x)
+    d = f(x)
+    for i, name in enumerate(RAILS):
+        np.testing.assert_allclose(val[i], d[name], rtol=1e-13, atol=1e-20)
+        np.testing.assert_allclose(der[i], d[name + "_dx"], rtol=1e-13, atol=1e-20)
+    assert np.all(val[:, x < 5.0] == 0.0) and np.any(val[:, x > 30.0] != 0.0)
+
+
+@pytest.mark.parametrize("case", ["slab_track", "girder"])
+def test_contact_tables_kernel_equals_the_reference(case):
+    """The contact interpolation tables, compiled against numpy, for wheels on the rails
+    and on the girder (lateral offset dy ≠ 0), including positions before, between and
+    after the elements; and a rigid translation (every node uz = 2 mm, uy = −1 mm,
+    rx = 3 mrad, no other rotation) read back as uz = 2 mm + rx·dy, uy = −1 mm, rx, with
+    zero slopes, where a contact is on an element and no DOF of it is supported."""
+    from fmu_track_bridge.elements.beam import _FLIP, _V_LOCAL, _W_LOCAL, RX, UY, UZ
+    from fmu_track_bridge.stepping import TrackBridgeStepper
+
+    assert np.array_equal(kernels.W_LOCAL, _W_LOCAL) and kernels.RX == RX
+    assert np.array_equal(kernels.V_LOCAL, _V_LOCAL) and np.array_equal(kernels.FLIP, _FLIP)
+    path = SMALL if case == "slab_track" else SMALL.with_name("girder.toml")
+    sc = load(path)
+    tb = TrackBridgeStepper.from_params(sc, 6)
+    m = tb.model
+    x1, x2, base, off, dy = m.contact_elements()
+    pos = np.arange(m.n_dofs)
+    rng = np.random.default_rng(2)
+    x = np.concatenate([[x1.min() - 1.0, x2.max() + 1.0],
+                        rng.uniform(x1.min(), x2.max(), 4)])
+    args = (x, x1, x2, base, off, dy, tb._fixed, pos, tb._row_local, tb._load_local)
+    got, want = kernels.contact_tables(*args), kernels.contact_tables_reference(*args)
+    for g, r in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, r)
+    rows, W, _, _, bad = got
+    assert not bad
+    u = np.zeros(m.n_dofs)
+    u[UZ::6], u[UY::6], u[RX::6] = 2e-3, -1e-3, 3e-3
+    fields = (W @ u[rows][:, :, None])[:, :, 0]             # (nc, 5): uz, uz', uy, uy', rx
+    side = np.arange(x.size * 2) % 2
+    g = np.array([base[off[s] + max(np.searchsorted(x1[off[s]:off[s + 1]], xc) - 1, 0)]
+                  for xc in x for s in (0, 1)])
+    on = np.repeat(x, 2) > x1.min()
+    on &= np.repeat(x, 2) < x2.max()
+    clean = on & ~np.array([tb._fixed[b:b + 12].any() for b in g])
+    assert clean.sum() >= 4
+    want_f = np.stack([2e-3 + 3e-3 * dy[side], 0 * side, -1e-3 + 0 * side, 0 * side,
+                       3e-3 + 0 * side], axis=1)
+    np.testing.assert_allclose(fields[clean], want_f[clean], rtol=1e-12, atol=1e-15)
+    assert np.all(fields[~on] == 0.0)
+
+
 @pytest.mark.parametrize("which", ["newton", "jac", "forces"])
 def test_compiled_contact_kernel_equals_the_reference(which):
     veh = make_vehicle(load(SMALL))
