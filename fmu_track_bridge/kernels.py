@@ -168,6 +168,29 @@ def contact_tables_reference(x: np.ndarray, x1: np.ndarray, x2: np.ndarray, base
             Wf[:, [0, 2]][:, :, load_local], bad)
 
 
+def compliance_from_block_reference(G: np.ndarray, W: np.ndarray, LW: np.ndarray,
+                                    L: np.ndarray) -> np.ndarray:
+    """:func:`contact_compliance_reference` from the gathered block G (nc, R, nc, P) =
+    X[rr[c, r], cols[d, p]] (``regather`` keeps it)."""
+    nc = G.shape[0]
+    T = np.einsum("crdp,dfp->crdf", G, LW)
+    Sg = np.einsum("ckr,crdf->kcdf", W, T).reshape(5, nc * nc * 2)
+    return (L @ Sg).reshape(5 * nc, 2 * nc)
+
+
+def regather_reference(G: np.ndarray, X: np.ndarray, rr: np.ndarray, cols: np.ndarray,
+                       new_rows: np.ndarray, new_cols: np.ndarray) -> None:
+    """G[c, r, d, p] = X[rr[c, r], cols[d, p]] in place, for the contacts c whose rows
+    changed (``new_rows``, bool (nc,)) and the contacts d whose columns changed
+    (``new_cols``); the other entries are kept."""
+    c = np.flatnonzero(new_rows)
+    if c.size:
+        G[c] = X[rr[c][:, :, None, None], cols[None, None, :, :]]
+    d = np.flatnonzero(new_cols)
+    if d.size:
+        G[:, :, d] = X[rr[:, :, None, None], cols[d][None, None, :, :]]
+
+
 if COMPILED:
     @njit(cache=True)
     def _scatter(u, ptr, idx, val, slots, w):       # pragma: no cover - compiled
@@ -330,6 +353,57 @@ if COMPILED:
                 LW[c, 1, k] = Wf[2, j]
         return rows, Wr, load, LW, bad
 
+    @njit(cache=True)
+    def _from_block(G, W, LW, L):                    # pragma: no cover - compiled
+        nc, R, _, P = G.shape
+        Sg = np.zeros((5, nc, 2 * nc))
+        acc = np.empty((R, 2))
+        for c in range(nc):
+            for d in range(nc):
+                for r in range(R):
+                    s0 = 0.0
+                    s1 = 0.0
+                    for p in range(P):
+                        x = G[c, r, d, p]
+                        s0 += x * LW[d, 0, p]
+                        s1 += x * LW[d, 1, p]
+                    acc[r, 0] = s0
+                    acc[r, 1] = s1
+                for f in range(5):
+                    g0 = 0.0
+                    g1 = 0.0
+                    for r in range(R):
+                        g0 += W[c, f, r] * acc[r, 0]
+                        g1 += W[c, f, r] * acc[r, 1]
+                    Sg[f, c, 2 * d] = g0
+                    Sg[f, c, 2 * d + 1] = g1
+        S = np.zeros((5, nc, 2 * nc))
+        for k in range(5):
+            for f in range(5):
+                lk = L[k, f]
+                if lk != 0.0:
+                    S[k] += lk * Sg[f]
+        return S.reshape(5 * nc, 2 * nc)
+
+    @njit(cache=True)
+    def _regather(G, X, rr, cols, new_rows, new_cols):   # pragma: no cover - compiled
+        nc, R, _, P = G.shape
+        for c in range(nc):
+            for r in range(R):
+                row = rr[c, r]
+                for d in range(nc):
+                    if new_rows[c] or new_cols[d]:
+                        for p in range(P):
+                            G[c, r, d, p] = X[row, cols[d, p]]
+
+    def compliance_from_block(G: np.ndarray, W: np.ndarray, LW: np.ndarray, L: np.ndarray
+                              ) -> np.ndarray:
+        return _from_block(G, W, LW, L)
+
+    def regather(G: np.ndarray, X: np.ndarray, rr: np.ndarray, cols: np.ndarray,
+                 new_rows: np.ndarray, new_cols: np.ndarray) -> None:
+        _regather(G, X, rr, cols, new_rows, new_cols)
+
     def contact_tables(x: np.ndarray, x1: np.ndarray, x2: np.ndarray, base: np.ndarray,
                        off: np.ndarray, dy: np.ndarray, fixed: np.ndarray, pos: np.ndarray,
                        row_local: np.ndarray, load_local: np.ndarray
@@ -370,3 +444,5 @@ else:                                               # pragma: no cover
     gather_dot = gather_dot_reference
     hermite_profile = hermite_profile_reference
     contact_tables = contact_tables_reference
+    compliance_from_block = compliance_from_block_reference
+    regather = regather_reference

@@ -127,6 +127,9 @@ class Window:
         self.mon_rows: np.ndarray | None = None         # rows of X of mon_dofs (on demand)
         self.W_mon: Any = None                          # monitor matrix on mon_dofs
         self.cols: dict[int, int] = {}
+        self._gather: np.ndarray | None = None          # see gathered()
+        self._gather_rr: np.ndarray | None = None
+        self._gather_cols: np.ndarray | None = None
         self.X = np.zeros((self.rows.size, 64))
         self.col_of = np.full(self.dofs.size, -1, dtype=np.int64)
         self.n_columns = 0
@@ -193,6 +196,26 @@ class Window:
         if self._static is None:
             self._static = factorize(self.K, spd=True)
         return self._static
+
+    def gathered(self, rr: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """The block G (nc, R, nc, P) = X[rr[c, r], cols[d, p]] of the columns between the
+        contacts' output rows ``rr`` and load columns ``cols``, kept between steps: a
+        contact's rows and columns change only when it enters another element, and only
+        those are gathered again (X's entries never change once solved). The copy is
+        contiguous, so assembling S from it reads no scattered memory."""
+        G = self._gather
+        if G is None or G.shape != rr.shape[:1] + rr.shape[1:] + cols.shape:
+            G = self._gather = np.empty(rr.shape + cols.shape)
+            new_r = np.ones(rr.shape[0], dtype=bool)
+            new_c = np.ones(cols.shape[0], dtype=bool)
+        else:
+            assert self._gather_rr is not None and self._gather_cols is not None
+            new_r = np.any(rr != self._gather_rr, axis=1)
+            new_c = np.any(cols != self._gather_cols, axis=1)
+        if new_r.any() or new_c.any():
+            kernels.regather(G, self.X, rr, cols, new_r, new_c)
+        self._gather_rr, self._gather_cols = rr, cols
+        return G
 
     def columns(self, d: np.ndarray) -> np.ndarray:
         """Column numbers in ``X`` of window DOFs d (any shape); missing ones are solved."""
@@ -744,8 +767,8 @@ class TrackBridgeStepper:
         cols = np.zeros(ct.load.shape, dtype=np.int64)
         cols[used] = w.columns(ct.load[used])
         ct.cols = cols
-        rr = np.maximum(w.row_of[ct.rows], 0)
-        S = kernels.contact_compliance(w.X, rr, cols, ct.W, ct.LW, self._L)
+        S = kernels.compliance_from_block(w.gathered(np.maximum(w.row_of[ct.rows], 0), cols),
+                                          ct.W, ct.LW, self._L)
         r = ct.rows                       # the velocities' old-state term at the contacts
         gq = ct.fields_of(-c["a1"] * u[r] - c["a4"] * v[r] - c["a5"] * a[r])
         r0 = self._outputs(ct.fields(u_free), gq, self._irregularity(x))

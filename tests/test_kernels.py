@@ -70,6 +70,21 @@ def test_compliance_and_gather_kernels_equal_their_references():
     direct = sum(L[k, f] * W[c, f, r] * X[rr[c, r], cols[d, p]] * LW[d, F, p]
                  for f in range(5) for r in range(R) for p in range(P))
     assert got[k * nc + c, 2 * d + F] == pytest.approx(direct, rel=1e-12, abs=1e-12)
+    # the kept block: gathered whole, then again for 2 contacts that moved to other
+    # rows and 1 to other columns; S from it equals S from X
+    for regather in (kernels.regather, kernels.regather_reference):
+        G = np.empty((nc, R, nc, P))
+        regather(G, X, rr, cols, np.ones(nc, bool), np.ones(nc, bool))
+        rr2, cols2 = rr.copy(), cols.copy()
+        rr2[[1, 4]] = rng.integers(0, 300, (2, R))
+        cols2[2] = rng.integers(0, 70, P)
+        regather(G, X, rr2, cols2, np.isin(np.arange(nc), [1, 4]), np.arange(nc) == 2)
+        np.testing.assert_array_equal(G, X[rr2[:, :, None, None], cols2[None, None]])
+        want2 = kernels.contact_compliance_reference(X, rr2, cols2, W, LW, L)
+        for from_block in (kernels.compliance_from_block,
+                           kernels.compliance_from_block_reference):
+            np.testing.assert_allclose(from_block(G, W, LW, L), want2, rtol=1e-12,
+                                       atol=1e-12 * np.abs(want2).max())
     rows = rng.integers(0, 300, 40)
     f = rng.normal(size=cols.size)
     np.testing.assert_allclose(kernels.gather_dot(X, rows, cols.ravel(), f),
