@@ -40,6 +40,8 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from filelock import FileLock
+
 from ..errors import RunError, ScenarioError
 from ..fmu_runtime import LOADER_INI
 from ..scenario import loads
@@ -350,6 +352,16 @@ def ensure_fmus(scenario: str | os.PathLike, out_dir: str | os.PathLike | None =
     cache = Path(out_dir) if out_dir is not None else default_cache()
     key = build_key(text, partials, affine)
     folder = cache / key[:16]
+    cache.mkdir(parents=True, exist_ok=True)
+    # processes asking for the same build at once (ttbi compare --jobs, sweep workers,
+    # parallel tests) wait for the first one and reuse its FMUs
+    with FileLock(str(folder) + ".lock"):
+        return _ensure_locked(text, label, key, folder, partials, affine, force, log)
+
+
+def _ensure_locked(text: str, label: str, key: str, folder: Path, partials: bool,
+                   affine: bool, force: bool, log: Any) -> dict[str, Path]:
+    cache = folder.parent
     stamp = folder / "build.json"
     if not force and stamp.is_file():
         built = json.loads(stamp.read_text(encoding="utf-8"))

@@ -13,6 +13,8 @@ from orchestrator import scenario as scn
 from orchestrator.io.results import read_results
 from orchestrator.solvers.monolithic import run_monolithic
 
+from ..conftest import shared_tmp
+
 HERE = Path(__file__).parent
 #: slab track, strongly coupled (explicit schemes diverge), 0.04 s
 SMALL = HERE / "small.toml"
@@ -23,7 +25,7 @@ REFERENCE_TOL = 1e-10
 
 @pytest.fixture(scope="session")
 def fmu_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("cosim_fmu_cache")
+    return shared_tmp(tmp_path_factory, "cosim_fmu_cache")
 
 
 def _reference(path: Path, out: Path) -> tuple[list[str], np.ndarray]:

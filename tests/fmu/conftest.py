@@ -12,12 +12,14 @@ from orchestrator import fmi  # noqa: F401 - exit safety for every FMU loaded in
 from orchestrator import scenario as scn
 from orchestrator.fmu_build import ensure_fmus
 
+from ..conftest import shared_tmp
+
 SMALL = Path(__file__).with_name("small.toml")
 
 
 @pytest.fixture(scope="session")
 def fmu_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("fmu_cache")
+    return shared_tmp(tmp_path_factory, "fmu_cache")
 
 
 @pytest.fixture(scope="session")

@@ -7,6 +7,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
+
+from ..conftest import shared_tmp
 
 FMU_SOURCES = Path(__file__).parent / "fmus"
 
@@ -28,9 +31,12 @@ def build_fmu(source: Path, out: Path) -> Path:
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """{"a": MassA.fmu, "b": MassB.fmu} (see tests/master/fmus/*.py)."""
-    out = tmp_path_factory.mktemp("fmus")
-    paths = {"a": build_fmu(FMU_SOURCES / "mass_a.py", out),
-             "b": build_fmu(FMU_SOURCES / "mass_b.py", out)}
+    out = shared_tmp(tmp_path_factory, "master_fmus")
+    with FileLock(str(out) + ".lock"):               # one build for all test workers
+        paths = {key: out / f"Mass{key.upper()}.fmu" for key in ("a", "b")}
+        for key, path in paths.items():
+            if not path.is_file():
+                assert build_fmu(FMU_SOURCES / f"mass_{key}.py", out) == path
     for p in paths.values():
         assert p.is_file(), f"pythonfmu did not write {p}"
     return paths
