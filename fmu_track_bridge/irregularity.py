@@ -385,6 +385,8 @@ class FadeIn:
         self._arrays = getattr(owner, "arrays", None)
 
     def _ramp(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if x.size and x.min() >= self.x0 + self.length:     # past the ramp: w = 1, w' = 0
+            return np.ones(x.shape), np.zeros(x.shape)
         s = np.clip((x - self.x0) / self.length, 0.0, 1.0)
         w = np.sin(0.5 * np.pi * s) ** 2
         inside = (s > 0) & (s < 1)

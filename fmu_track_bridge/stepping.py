@@ -220,7 +220,10 @@ class Window:
     def columns(self, d: np.ndarray) -> np.ndarray:
         """Column numbers in ``X`` of window DOFs d (any shape); missing ones are solved."""
         flat = d.ravel()
-        missing = np.unique(flat[self.col_of[flat] < 0]).tolist()
+        have = self.col_of[flat]
+        if not have.size or have.min() >= 0:     # usually: every column solved already
+            return have.reshape(d.shape)
+        missing = np.unique(flat[have < 0]).tolist()
         if missing:
             B = np.zeros((self.dofs.size, len(missing)))
             B[missing, np.arange(len(missing))] = 1.0

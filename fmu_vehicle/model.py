@@ -148,6 +148,7 @@ class VehicleModel(TrialCommit):
         centres = x_front - offs[0] - car.car_length * np.arange(self.n_cars)
         self.x0 = (centres[:, None] + offs[None, :]).ravel()
         self._steps: dict[float, _StepData] = {}
+        self._monitor_names: list[str] | None = None
         if not np.array_equal(np.diag(np.diag(self.M)), self.M):
             raise ValueError("the multibody car mass matrix must be diagonal")
         self.static_wheel_load = car.total_mass * gravity / 8.0
@@ -533,23 +534,30 @@ class VehicleModel(TrialCommit):
         """Channels at the committed state: accelerations (m/s², z down, y right), wheel
         forces (N), Q/P and ΔP/P (-). Names: ``car1.body.az``, ``car1.bogie2.ay``,
         ``wheelset3.az``, ``wheelset3.left.Fz``, ``wheelset3.QP``, ``wheelset3.dPP``."""
+        return dict(zip(self.monitor_names(), self.monitor_vector().tolist()))
+
+    def monitor_names(self) -> list[str]:
+        """The channel names of :meth:`monitors`, in its order (built once)."""
+        names = self._monitor_names
+        if names is None:
+            names = []
+            for c in range(1, self.n_cars + 1):
+                names += [f"car{c}.body.az", f"car{c}.body.ay"]
+                for j in (1, 2):
+                    names += [f"car{c}.bogie{j}.az", f"car{c}.bogie{j}.ay"]
+            for i in range(1, self.n_wheelsets + 1):
+                w = f"wheelset{i}"
+                names += [f"{w}.az", f"{w}.ay", f"{w}.left.Fz", f"{w}.left.Fy",
+                          f"{w}.right.Fz", f"{w}.right.Fy", f"{w}.QP", f"{w}.dPP"]
+            self._monitor_names = names
+        return names
+
+    def monitor_vector(self) -> np.ndarray:
+        """The values of :meth:`monitors` in :meth:`monitor_names` order."""
         Fz, Fy, acc = self._last
         qp, dpp = self.derailment_indices()
-        out: dict[str, float] = {}
-        for c in range(self.n_cars):
-            out[f"car{c + 1}.body.az"] = float(acc[c, 1])
-            out[f"car{c + 1}.body.ay"] = float(acc[c, 0])
-            for j in (1, 2):
-                out[f"car{c + 1}.bogie{j}.az"] = float(acc[c, 5 * j + 1])
-                out[f"car{c + 1}.bogie{j}.ay"] = float(acc[c, 5 * j])
+        cars = acc[:, [1, 0, 6, 5, 11, 10]]                # body, bogie 1, bogie 2: az, ay
         aw = acc[:, WHEELSET_DOF0:].reshape(self.n_wheelsets, 4)
-        for i in range(self.n_wheelsets):
-            w = f"wheelset{i + 1}"
-            out[f"{w}.az"] = float(aw[i, 1])
-            out[f"{w}.ay"] = float(aw[i, 0])
-            for s, name in enumerate(("left", "right")):
-                out[f"{w}.{name}.Fz"] = float(Fz[i, s])
-                out[f"{w}.{name}.Fy"] = float(Fy[i, s])
-            out[f"{w}.QP"] = float(qp[i])
-            out[f"{w}.dPP"] = float(dpp[i])
-        return out
+        ws = np.column_stack([aw[:, 1], aw[:, 0], Fz[:, 0], Fy[:, 0], Fz[:, 1], Fy[:, 1],
+                              qp, dpp])
+        return np.concatenate([cars.ravel(), ws.ravel()]).astype(float)

@@ -178,6 +178,7 @@ class CoSimSlave(Fmi2Slave):
             offset += int(np.prod(shape))
         taken = set(self.vars_by_name())
         self._monitor_channels: list[str] = []
+        self._monitor_array: tuple[Any, np.ndarray] = (None, np.zeros(0))
         for channel, unit, desc in self.info["monitors"]:
             name = fmi_name(channel)
             if name in taken:       # e.g. wheel forces: the interface output is the monitor
@@ -447,7 +448,7 @@ class CoSimSlave(Fmi2Slave):
                 self._report(_message("initialization", exc), once=True)
         plan = self.fast.read_plan(vrs)
         if plan is not None:
-            return self._read_fast(*plan)
+            return self._read_fast(plan, len(vrs))
         out = []
         for vr in vrs:
             try:
@@ -457,20 +458,23 @@ class CoSimSlave(Fmi2Slave):
                 out.append(math.nan)
         return out
 
-    def _read_fast(self, src: np.ndarray, pos: np.ndarray) -> list[float]:
-        if src[0] == PARTIALS and src[-1] == PARTIALS and (src == PARTIALS).all():
-            return self._partial_values()[pos].tolist()        # a block of partials
-        out = np.empty(src.size)
-        for kind in np.unique(src):
-            m = src == kind
+    def _read_fast(self, plan: list[tuple[int, np.ndarray, np.ndarray]], n: int
+                   ) -> list[float]:
+        if len(plan) == 1 and plan[0][0] == PARTIALS:
+            return self._partial_values()[plan[0][2]].tolist()   # a block of partials
+        out = np.empty(n)
+        for kind, where, pos in plan:
             if kind == PORTS:
                 values = np.concatenate([self._outputs[p.key].ravel() for p in self.out_ports])
             elif kind == MONITORS:
                 mon = self._monitor_dict()
-                values = np.array([mon.get(c, math.nan) for c in self._monitor_channels])
+                if self._monitor_array[0] is not mon:   # once per state, not per read
+                    self._monitor_array = (mon, np.array(
+                        [mon.get(c, math.nan) for c in self._monitor_channels]))
+                values = self._monitor_array[1]
             else:
                 values = self._partial_values()
-            out[m] = values[pos[m]]
+            out[where] = values[pos]
         return out.tolist()
 
     def _monitor_dict(self) -> dict[str, float]:
@@ -522,9 +526,8 @@ class CoSimSlave(Fmi2Slave):
             self._set(vrs, values, Real, float)
             return
         vals = np.asarray(values, dtype=float)        # all coupled inputs: one array write
-        for q in np.unique(plan[:, 0]):
-            m = plan[:, 0] == q
-            self._inputs[self.in_ports[q].key].reshape(-1)[plan[m, 1]] = vals[m]
+        for q, where, flat in plan:
+            self._inputs[self.in_ports[q].key].reshape(-1)[flat] = vals[where]
         self._dirty = True
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:

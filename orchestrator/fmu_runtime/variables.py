@@ -20,6 +20,10 @@ SIDES = ("left", "right")
 PORTS, MONITORS, PARTIALS = 0, 1, 2
 
 
+#: a read or write plan: segments (source or port, where in the list, positions)
+Plan = list[tuple[int, np.ndarray, np.ndarray]]
+
+
 @dataclass(frozen=True)
 class Port:
     """An interface quantity: one FMI variable per wheelset and side (``per_side``) or per
@@ -126,34 +130,40 @@ class FastAccess:
 
     inputs: dict[int, tuple[int, int]] = field(default_factory=dict)
     outputs: dict[int, tuple[int, int]] = field(default_factory=dict)
-    _reads: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray] | None] = \
-        field(default_factory=dict)
-    _writes: dict[tuple[int, ...], np.ndarray | None] = field(default_factory=dict)
+    _reads: dict[tuple[int, ...], Plan | None] = field(default_factory=dict)
+    _writes: dict[tuple[int, ...], Plan | None] = field(default_factory=dict)
 
-    def read_plan(self, vrs: list[int]) -> tuple[np.ndarray, np.ndarray] | None:
-        """(sources, positions) of a list of output references that all have a fast path,
-        else None; cached per list (at most 64 lists)."""
+    def read_plan(self, vrs: list[int]) -> Plan | None:
+        """Segments ``(source, where, positions)`` of a list of output references that all
+        have a fast path (value k of the list is ``values(source)[positions[j]]`` for
+        ``where[j] = k``), else None; cached per list (at most 64 lists)."""
         key = tuple(vrs)
         if key in self._reads:
             return self._reads[key]
         plan = None
         if all(vr in self.outputs for vr in key):
             hits = [self.outputs[vr] for vr in key]
-            plan = (np.array([h[0] for h in hits], dtype=np.int64),
-                    np.array([h[1] for h in hits], dtype=np.int64))
+            src = np.array([h[0] for h in hits], dtype=np.int64)
+            pos = np.array([h[1] for h in hits], dtype=np.int64)
+            plan = [(int(kind), np.flatnonzero(src == kind), pos[src == kind])
+                    for kind in np.unique(src)]
         if len(self._reads) >= 64:
             self._reads.clear()
         self._reads[key] = plan
         return plan
 
-    def write_plan(self, vrs: list[int]) -> np.ndarray | None:
-        """(n, 2) array of (port index, flat index) of a list of distinct input references,
-        else None; cached per list (at most 64 lists)."""
+    def write_plan(self, vrs: list[int]) -> Plan | None:
+        """Segments ``(port index, where, flat indices)`` of a list of distinct input
+        references (value ``where[j]`` of the list goes to flat index j of the port), else
+        None; cached per list (at most 64 lists)."""
         key = tuple(vrs)
         if key not in self._writes:
             ok = key and len(set(key)) == len(key) and all(vr in self.inputs for vr in key)
-            plan = (np.array([self.inputs[vr] for vr in key], dtype=np.int64).reshape(-1, 2)
-                    if ok else None)
+            plan = None
+            if ok:
+                a = np.array([self.inputs[vr] for vr in key], dtype=np.int64).reshape(-1, 2)
+                plan = [(int(q), np.flatnonzero(a[:, 0] == q), a[a[:, 0] == q, 1])
+                        for q in np.unique(a[:, 0])]
             if len(self._writes) >= 64:
                 self._writes.clear()
             self._writes[key] = plan

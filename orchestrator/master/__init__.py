@@ -8,7 +8,7 @@ through observers), :mod:`schemes` (scheme strings and the registry of iteration
 """
 
 from .accelerators import IQNILS, IQNIMVJ, AitkenRelaxation, ConstantRelaxation, qr_filter
-from .convergence import group_of, group_scales
+from .convergence import GroupScales, group_of, group_scales
 from .extrapolation import extrapolate
 from .iterations import Accelerator, FiniteDifferenceNewton, InterfaceJacobianNewton, Iteration
 from .loop import Diverged
@@ -20,7 +20,8 @@ from .schemes import ITERATIONS, SchemeSpec, resolve_order, scheme_grammar, sche
 from .ssd import SystemSpec, read_ssd
 
 __all__ = ["IQNILS", "IQNIMVJ", "ITERATIONS", "Accelerator", "AitkenRelaxation", "Connection",
-           "ConstantRelaxation", "Diverged", "FiniteDifferenceNewton", "InterfaceJacobianNewton",
+           "ConstantRelaxation", "Diverged", "FiniteDifferenceNewton", "GroupScales",
+           "InterfaceJacobianNewton",
            "Iteration", "Master", "MasterError", "MasterResult", "NonConvergenceError",
            "Option", "SchemeError", "SchemeSpec", "StepInfo", "SystemSpec",
            "check_macro_step", "extrapolate", "group_of", "group_scales", "qr_filter",

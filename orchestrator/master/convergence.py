@@ -41,3 +41,24 @@ def group_scales(groups: Sequence[str], running_max: np.ndarray, current: np.nda
         m = g == name
         s[m] = max(float(mag[m].max()), floors.get(name, default_floor))
     return s
+
+
+class GroupScales:
+    """:func:`group_scales` for fixed ``groups`` and floors, with the groups resolved once
+    (a macro step calls it every sweep)."""
+
+    def __init__(self, groups: Sequence[str], floors: dict[str, float],
+                 default_floor: float) -> None:
+        names = sorted(set(groups))
+        ids = np.array([names.index(g) for g in groups], dtype=np.int64)
+        self.order = np.argsort(ids, kind="stable")
+        self.ids = ids
+        self.starts = np.searchsorted(ids[self.order], np.arange(len(names)))
+        self.floors = np.array([floors.get(n, default_floor) for n in names])
+
+    def __call__(self, running_max: np.ndarray, current: np.ndarray) -> np.ndarray:
+        if not self.ids.size:
+            return np.empty(0)
+        mag = np.maximum(running_max, np.abs(current))[self.order]
+        per_group = np.maximum(np.maximum.reduceat(mag, self.starts), self.floors)
+        return per_group[self.ids]

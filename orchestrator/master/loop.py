@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..fmi import FMIError, Slave, parse_partial, partial_name
-from .convergence import group_scales
+from .convergence import GroupScales
 from .extrapolation import extrapolate
 from .plan import MasterError, NonConvergenceError, split_name
 from .result import MasterResult, StepInfo
@@ -118,6 +118,7 @@ class Loop:
         self.x_pos[self.it_src] = np.arange(self.it_src.size)
         self.it_names = [plan.sources[i] for i in self.it_src]
         self.groups_it = [master.groups[i] for i in self.it_src]
+        self._scales: GroupScales | None = None
         self.history: deque[np.ndarray] = deque(maxlen=3)
         self.running_max = np.zeros(len(plan.sources))
         self.slaves: dict[str, Slave] = {}
@@ -224,8 +225,9 @@ class Loop:
         return y
 
     def scales(self, g: np.ndarray) -> np.ndarray:
-        return group_scales(self.groups_it, self.running_max[self.it_src], g,
-                            self.m.floors, self.m.default_floor)
+        if self._scales is None:
+            self._scales = GroupScales(self.groups_it, self.m.floors, self.m.default_floor)
+        return self._scales(self.running_max[self.it_src], g)
 
     def sweep(self, x: np.ndarray, *, restore: bool = True, checked: bool = True
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:

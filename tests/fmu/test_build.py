@@ -282,6 +282,6 @@ def test_archive_carries_loader_documentation_and_requirements(fmus, lean):
             assert req.marker == declared[req.name].marker, r
         assert {Requirement(r).name for r in filter(None, reqs)} == (
             set(declared) - {"matplotlib", "tqdm", "fmpy", "pythonfmu", "h5py", "pandas",
-                             "dask"})
+                             "dask", "filelock"})
         assert "TTBI_FMU_PYTHON" in doc and "wheelset[1]" in doc
         assert str(root).encode() not in private and b"/tmp/" not in private, label
