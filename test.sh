@@ -4,7 +4,7 @@
 # -n 0 for one process).
 set -euo pipefail
 cd "$(dirname "$0")"
-scripts/setup-venv
+scripts/setup-venv test
 scripts/setup-browser
 .venv/bin/ruff check .
 .venv/bin/mypy

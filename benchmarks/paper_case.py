@@ -4,6 +4,9 @@ Prints, from one run of this script:
 
 * wall time of the truncated run (set-up + time loop) and of the untruncated run, and their
   ratio (the paper: 321 s vs 1680 s on an i7-10700K);
+* the one-solve floor measured in lockstep with the truncated run (after every step, a solve
+  and two mat-vecs on its current window, timed apart): the ratio least affected by the
+  machine's drifting speed;
 * two linear-algebra floors on the same window matrices as the truncated run: the
   one-solve floor (per step one solve with the window's Newmark matrix and the two mat-vecs
   of its right-hand side: the least a Newmark step costs) and the full floor (the run's
@@ -37,8 +40,11 @@ from orchestrator.solvers.monolithic import (
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 
 
-def timed_run(overrides: list[str]) -> dict:
-    """Set up and run the monolithic solver on the paper scenario; timing and counters."""
+def timed_run(overrides: list[str], paired_floor: bool = False) -> dict:
+    """Set up and run the monolithic solver on the paper scenario; timing and counters.
+    ``paired_floor``: after every step (outside its timing) one floor step, a solve and two
+    mat-vecs on the run's current window, timed apart: the floor measured in lockstep with
+    the run, at the same moments of the machine's speed."""
     t0 = time.perf_counter()
     sc = load(SCENARIO, overrides)
     solver = MonolithicSolver.from_params(sc, str(SCENARIO))
@@ -51,13 +57,26 @@ def timed_run(overrides: list[str]) -> dict:
     names = [c[0] for c in tb.channels()]
     peak = np.zeros(len(names))
     f_max = 0.0
-    t1 = time.perf_counter()
+    rng = np.random.default_rng(2)
+    loop = paired = 0.0
     for _ in range(n_steps):
+        t1 = time.perf_counter()
         solver.step()
         peak = np.maximum(peak, np.abs(tb.monitor_vector()))
         f_max = max(f_max, float(tb.F[..., 0].max()))
-    loop = time.perf_counter() - t1
-    return {"solver": solver, "setup": setup, "loop": loop, "steps": n_steps,
+        t2 = time.perf_counter()
+        loop += t2 - t1
+        if paired_floor:                 # the floor's step right after, on the same window
+            w = tb.window
+            n = w.dofs.size
+            if getattr(w, "_bench_xy", None) is None:
+                w._bench_xy = rng.random((2, n))
+            x, y = w._bench_xy
+            t3 = time.perf_counter()
+            w.factor.solve(w.M @ x + w.C @ y)
+            paired += time.perf_counter() - t3
+    return {"solver": solver, "setup": setup, "loop": loop, "paired_floor": paired,
+            "steps": n_steps,
             "wall": setup + loop, "windows": tb.window_log,
             "iterations": float(np.mean(solver.stats.iterations)),
             "vehicle_calls": solver.stats.vehicle_calls, "dofs": tb.n,
@@ -137,12 +156,15 @@ def main() -> None:
     if args.duration is not None:
         common.append(f"simulation.duration={args.duration}")
     with tempfile.TemporaryDirectory():
-        tr = timed_run(common + ["truncation.enabled=true"])
+        tr = timed_run(common + ["truncation.enabled=true"], paired_floor=True)
         report("truncated", tr)
+        n = tr["steps"]
+        print(f"one-solve floor in lockstep with the run (after every step, on its window): "
+              f"{tr['paired_floor']:.2f} s ({1e3 * tr['paired_floor'] / n:.3f} ms/step); "
+              f"truncated loop / paired one-solve floor = {tr['loop'] / tr['paired_floor']:.2f}")
         floor, factor = floor_loop(tr["solver"], tr["windows"])
         one = one_solve_floor(tr["solver"], tr["windows"])
         loop_total = tr["loop"] + sum(w["factor_time_s"] for w in tr["windows"][1:])
-        n = tr["steps"]
         print(f"one-solve floor (1 solve + 2 mat-vecs per step, same windows): {one:.2f} s "
               f"({1e3 * one / n:.3f} ms/step); truncated loop / one-solve floor = "
               f"{tr['loop'] / one:.2f}")
