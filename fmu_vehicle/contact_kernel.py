@@ -145,3 +145,86 @@ def kernel(Xq: np.ndarray, Xv: np.ndarray, Xr: np.ndarray, fwd: np.ndarray,
     (``der`` any such array when ``derivs`` is False)."""
     F, dF, N, dn = _compiled(Xq, Xv, Xr, fwd, der, generalized, derivs)
     return F, (dF if derivs else None), N, dn
+
+
+# --------------------------------------------------------------------------------------
+# The Newton iteration of a vehicle step (fmu_vehicle.model.VehicleModel.trial_step): the
+# operations of its numpy loop (VehicleModel._newton_numpy, the reference the tests compare)
+# in one call per trial step instead of ~25 numpy calls per iteration. Here, beside the
+# contact kernel it calls, because a kernel module imports no other module of the project
+# (orchestrator.fmu_runtime.compiled). Arrays (c cars, n = 2·n_wheelsets wheels, D kernel
+# directions): car states q0, v0 (c, 31), the predictor's parts dtv0 = dt·v0, ka0 = k_a·a0,
+# ga0 = (1 − γ)·a0, the start iterate q; mdiag (c, 31) the diagonal mass, CT, KT (31, 31)
+# transposed damping and stiffness, fg (c, 31) gravity; iq (4, D, n), iv (3, D, n),
+# ir (3, D, n) flat gather indices of the kernel's inputs (iq[:, 0] also scatters the
+# generalized wheel forces to the residual rows); r3 (3, n) the rail inputs; fwd, der the
+# contact constants; S (c, 16, 16) the reduced Newton matrix without contact, sS / S_blocks
+# (4, 4, n/2) the flat positions in it of the wheelset blocks and S's values there; HP
+# (15, 31), GT (16, 15) the body/bogie elimination (fmu_vehicle.model._StepData).
+
+_NB = 15          # body + bogie DOFs of a car (fmu_vehicle.car.WHEELSET_DOF0)
+
+
+def _newton(q, q0, dtv0, ka0, ga0, v0, c_q, h, gam, mdiag, CT, KT, fg, iq, iv, ir, r3,
+            fwd, der, S, sS, S_blocks, HP, GT, tol, max_iter):  # pragma: no cover - compiled
+    nc, nd = q.shape
+    D, n = iq.shape[1], iq.shape[2]
+    Xq = np.empty((4, D, n))
+    Xv = np.empty((3, D, n))
+    Xr = np.empty((3, D, n))
+    for k in range(3):
+        for d in range(D):
+            for j in range(n):
+                Xr[k, d, j] = r3.flat[ir[k, d, j]]
+    nw2 = n // 2
+    dq = np.empty((nc, nd))
+    big = np.inf
+    for it in range(1, max_iter + 1):
+        a = (q - q0 - dtv0) * c_q - ka0
+        v = v0 + h * (ga0 + gam * a)
+        for d in range(D):
+            for j in range(n):
+                for k in range(4):
+                    Xq[k, d, j] = q.flat[iq[k, d, j]]
+                for k in range(3):
+                    Xv[k, d, j] = v.flat[iv[k, d, j]]
+        F, dF, N, dn = _compiled(Xq, Xv, Xr, fwd, der, True, True)
+        Q = np.zeros(nc * nd)              # generalized wheel forces, both wheels summed
+        for k in range(4):
+            for j in range(n):
+                Q[iq[k, 0, j]] += F[1 + k, 0, j]
+        R = a * mdiag + v @ CT + q @ KT - fg - Q.reshape(nc, nd)
+        T = np.ascontiguousarray(R[:, :_NB]) @ HP
+        Se = S.copy()
+        Sef = Se.reshape(-1)
+        for r in range(4):
+            for cc in range(4):
+                for w in range(nw2):
+                    Sef[sS[r, cc, w]] = S_blocks[r, cc, w] - (dF[1 + r, cc, 2 * w]
+                                                                + dF[1 + r, cc, 2 * w + 1])
+        for c in range(nc):
+            dqw = np.linalg.solve(Se[c], T[c, :16] - R[c, _NB:])
+            dq[c, _NB:] = dqw
+            dq[c, :_NB] = T[c, 16:] - dqw @ GT
+        q = q + dq
+        big = np.abs(dq).max()
+        if big < tol or big != big:
+            return q, it, big, F, dF, dn, dq
+    return q, max_iter + 1, big, F, dF, dn, dq
+
+
+if COMPILED:
+    _compiled_newton = njit(cache=True)(_newton)
+
+
+def newton(q: np.ndarray, q0: np.ndarray, dtv0: np.ndarray, ka0: np.ndarray,
+           ga0: np.ndarray, v0: np.ndarray, c_q: float, h: float, gam: float,
+           mdiag: np.ndarray, CT: np.ndarray, KT: np.ndarray, fg: np.ndarray, iq: np.ndarray,
+           iv: np.ndarray, ir: np.ndarray, r3: np.ndarray, fwd: np.ndarray, der: np.ndarray,
+           S: np.ndarray, sS: np.ndarray, S_blocks: np.ndarray, HP: np.ndarray,
+           GT: np.ndarray, tol: float, max_iter: int) -> tuple:
+    """Newton until the largest increment is below ``tol`` (or NaN): ``(q, iterations,
+    last largest increment, F, dF, dn, last increment)`` with the kernel's outputs at the
+    last iterate before its update; iterations = max_iter + 1 when it did not converge."""
+    return _compiled_newton(q, q0, dtv0, ka0, ga0, v0, c_q, h, gam, mdiag, CT, KT, fg, iq,
+                            iv, ir, r3, fwd, der, S, sS, S_blocks, HP, GT, tol, max_iter)

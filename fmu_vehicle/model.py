@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from . import contact_kernel
 from .car import N_DOF, WHEELSET_DOF0, car_matrices, wheelset_offsets
 from .contact import RAIL_VARS, KernelConsts, WheelRailContact
 from .newmark import Newmark, StepClock
@@ -149,6 +150,9 @@ class VehicleModel(TrialCommit):
         self.x0 = (centres[:, None] + offs[None, :]).ravel()
         self._steps: dict[float, _StepData] = {}
         self._monitor_names: list[str] | None = None
+        #: the step's Newton loop compiled (fmu_vehicle.contact_kernel.newton) with numba;
+        #: False runs the numpy loop (the reference the tests compare)
+        self.compiled = True
         if not np.array_equal(np.diag(np.diag(self.M)), self.M):
             raise ValueError("the multibody car mass matrix must be diagonal")
         self.static_wheel_load = car.total_mass * gravity / 8.0
@@ -396,34 +400,21 @@ class VehicleModel(TrialCommit):
         ga0 = sd.g1 * a0
         q = q0 + dtv0 + sd.h2 * a0                      # Newmark predictor
         tol = self.cp.tol
-        Se, dq, sS, R_shape = self._Se, self._dq, self._sS, self._dq.shape
-        Sef = Se.reshape(-1)
-        np.copyto(Se, sd.S)                # off-block entries stay S for the whole step
-        dqb = dq[:, :_NB]
-        for it in range(1, self.cp.max_iter + 1):
-            a = (q - q0 - dtv0) * c_q - ka0              # Newmark.acc_vel
-            v = v0 + h * (ga0 + gam * a)
-            F, dF, _, dn = self._forces(q, v, r3, sd.newton)
-            # residual M a + C v + K q − f_g − Q; Q (both wheels of a wheelset summed) is
-            # scattered to the wheelset rows by a 0/1 matrix product
-            R = a * self._mdiag + v @ self._CT + q @ self._KT - self._fg \
-                - (F[1:, 0].reshape(-1) @ self._scQ).reshape(R_shape)
-            T = R[:, :_NB] @ sd.HP
-            Sef[sS] = sd.S_blocks - (dF[1:, :, ::2] + dF[1:, :, 1::2])  # − ∂Q/∂q
-            dqw = _solve1(Se, T[:, :16] - R[:, _NB:])
-            dq[:, _NB:] = dqw
-            np.subtract(T[:, 16:], dqw @ sd.GT, out=dqb)
-            q = q + dq
-            n_iter = it
-            big = abs(dq).max()
-            if big < tol:
-                break
+        if contact_kernel.COMPILED and self.compiled:
+            iq, iv, ir = self._indices(sd.newton.shape[0])
+            q, n_iter, big, F, dF, dn, dq = contact_kernel.newton(
+                q, q0, dtv0, ka0, ga0, v0, c_q, h, gam, self._mdiag, self._CT, self._KT,
+                self._fg, iq, iv, ir, r3, sd.newton.fwd_stack, sd.newton.der_stack, sd.S,
+                self._sS, sd.S_blocks, sd.HP, sd.GT, tol, self.cp.max_iter)
             if big != big:                               # singular matrix (NaN increments)
-                np.linalg.solve(Se, (T[:, :16] - R[:, _NB:])[..., None])   # LinAlgError
+                raise np.linalg.LinAlgError("singular vehicle Newton matrix")
+            if n_iter > self.cp.max_iter:
+                raise RuntimeError(
+                    f"vehicle step at t={self.clock.time_after(dt):.6g} s: Newton did not "
+                    f"converge in {self.cp.max_iter} iterations (last increment {big:.3g})")
         else:
-            raise RuntimeError(
-                f"vehicle step at t={self.clock.time_after(dt):.6g} s: Newton did not converge "
-                f"in {self.cp.max_iter} iterations (last increment {np.max(np.abs(dq)):.3g})")
+            q, n_iter, big, F, dF, dn, dq = self._newton_numpy(q, q0, v0, dtv0, ka0, ga0,
+                                                               r3, sd, dt)
         a = (q - q0 - dtv0) * c_q - ka0
         v = v0 + h * (ga0 + gam * a)
         if not jacobian and big <= _LIN_DQ and abs(dn[0]).min() > _LIN_GAP:
@@ -445,6 +436,39 @@ class VehicleModel(TrialCommit):
         self._pending = (float(dt), q, v, a, Fz.copy(), Fy.copy())
         self._last_trial = (q, v, r3, sd, out.jacobian)
         return out
+
+    def _newton_numpy(self, q: np.ndarray, q0: np.ndarray, v0: np.ndarray,
+                      dtv0: np.ndarray, ka0: np.ndarray, ga0: np.ndarray, r3: np.ndarray,
+                      sd: _StepData, dt: float) -> tuple:
+        """The Newton loop of :meth:`trial_step` in numpy (the reference of
+        :func:`fmu_vehicle.contact_kernel.newton`, same arguments and results)."""
+        h, c_q, gam, tol = sd.dt, sd.c_q, sd.gamma, self.cp.tol
+        Se, dq, sS, R_shape = self._Se, self._dq, self._sS, self._dq.shape
+        Sef = Se.reshape(-1)
+        np.copyto(Se, sd.S)                # off-block entries stay S for the whole step
+        dqb = dq[:, :_NB]
+        for it in range(1, self.cp.max_iter + 1):
+            a = (q - q0 - dtv0) * c_q - ka0              # Newmark.acc_vel
+            v = v0 + h * (ga0 + gam * a)
+            F, dF, _, dn = self._forces(q, v, r3, sd.newton)
+            # residual M a + C v + K q − f_g − Q; Q (both wheels of a wheelset summed) is
+            # scattered to the wheelset rows by a 0/1 matrix product
+            R = a * self._mdiag + v @ self._CT + q @ self._KT - self._fg \
+                - (F[1:, 0].reshape(-1) @ self._scQ).reshape(R_shape)
+            T = R[:, :_NB] @ sd.HP
+            Sef[sS] = sd.S_blocks - (dF[1:, :, ::2] + dF[1:, :, 1::2])  # − ∂Q/∂q
+            dqw = _solve1(Se, T[:, :16] - R[:, _NB:])
+            dq[:, _NB:] = dqw
+            np.subtract(T[:, 16:], dqw @ sd.GT, out=dqb)
+            q = q + dq
+            big = abs(dq).max()
+            if big < tol:
+                return q, it, big, F, dF, dn, dq.copy()
+            if big != big:                               # singular matrix (NaN increments)
+                np.linalg.solve(Se, (T[:, :16] - R[:, _NB:])[..., None])   # LinAlgError
+        raise RuntimeError(
+            f"vehicle step at t={self.clock.time_after(dt):.6g} s: Newton did not converge "
+            f"in {self.cp.max_iter} iterations (last increment {np.max(np.abs(dq)):.3g})")
 
     def last_jacobian(self) -> np.ndarray:
         """d(Fz, Fy)/d(rail inputs) of the last trial step, shape as ``ContactOutput.jacobian``

@@ -172,6 +172,31 @@ def test_contact_tables_kernel_equals_the_reference(case):
     assert np.all(fields[~on] == 0.0)
 
 
+@pytest.mark.parametrize("jacobian", [False, True])
+def test_compiled_vehicle_newton_equals_the_numpy_loop(jacobian):
+    """A vehicle step of the small case's car against rails displaced by random amounts
+    (0.1 mm vertical, 0.5 mm lateral, 1 mm/s lateral velocity): forces, iterations and the
+    rail Jacobian of the compiled Newton loop against the numpy loop."""
+    veh = make_vehicle(load(SMALL))
+    nw = veh.n_wheelsets
+    rng = np.random.default_rng(9)
+    rail = {"z": rng.normal(size=(nw, 2)) * 1e-4, "vz": np.zeros((nw, 2)),
+            "y": rng.normal(size=(nw, 2)) * 5e-4, "vy": rng.normal(size=(nw, 2)) * 1e-3,
+            "phi": np.zeros((nw, 2))}
+    out = {}
+    for compiled in (True, False):
+        veh.compiled = compiled
+        out[compiled] = veh.trial_step(5e-4, rail, jacobian=jacobian)
+    a, b = out[True], out[False]
+    assert a.iterations == b.iterations >= 2
+    for key in ("Fz", "Fy", "Fx"):
+        ga, gb = getattr(a, key), getattr(b, key)
+        np.testing.assert_allclose(ga, gb, rtol=1e-12, atol=1e-12 * np.abs(b.Fz).max())
+    if jacobian:
+        np.testing.assert_allclose(a.jacobian, b.jacobian, rtol=1e-10,
+                                   atol=1e-12 * np.abs(b.jacobian).max())
+
+
 @pytest.mark.parametrize("which", ["newton", "jac", "forces"])
 def test_compiled_contact_kernel_equals_the_reference(which):
     veh = make_vehicle(load(SMALL))
