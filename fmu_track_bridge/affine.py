@@ -84,11 +84,11 @@ def D_from_columns(tb: TrackBridgeStepper, p1: Prediction, p2: Prediction) -> np
     cols = ct1.cols
     eye = np.eye(5)
 
-    def fields(A: np.ndarray) -> np.ndarray:    # the 5 fields at ct2 of ct1's unit loads
-        return kernels.contact_compliance(A, rr, cols, ct2.W, ct1.LW, eye).reshape(
-            5, nc, 2 * nc)
+    def fields(A: np.ndarray, use: str) -> np.ndarray:  # the 5 fields at ct2 of ct1's loads
+        G = w.gathered(rr, cols, use, A)
+        return kernels.compliance_from_block(G, ct2.W, ct1.LW, eye).reshape(5, nc, 2 * nc)
 
-    gz, gx = fields(w.Z), fields(w.X)
+    gz, gx = fields(w.Z, "DZ"), fields(w.X, "DX")
     a1, s = tb.c["a1"], tb.speed
     cC = tb.late_load_coefficients()[1]
     D = np.stack([gz[0], a1 * gz[0] + s * gz[1] - cC * gx[0], gz[2],

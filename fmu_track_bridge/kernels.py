@@ -224,40 +224,6 @@ if COMPILED:
         return m, c
 
     @njit(cache=True)
-    def _compliance(X, rr, cols, W, LW, L):         # pragma: no cover - compiled
-        nc, R = rr.shape
-        P = cols.shape[1]
-        Sg = np.zeros((5, nc, 2 * nc))
-        acc = np.empty((R, 2))
-        for d in range(nc):
-            for c in range(nc):
-                for r in range(R):          # Σ_p X[rr[c, r], cols[d, p]]·LW[d, F, p]
-                    row = rr[c, r]
-                    s0 = 0.0
-                    s1 = 0.0
-                    for p in range(P):
-                        x = X[row, cols[d, p]]
-                        s0 += x * LW[d, 0, p]
-                        s1 += x * LW[d, 1, p]
-                    acc[r, 0] = s0
-                    acc[r, 1] = s1
-                for f in range(5):
-                    g0 = 0.0
-                    g1 = 0.0
-                    for r in range(R):
-                        g0 += W[c, f, r] * acc[r, 0]
-                        g1 += W[c, f, r] * acc[r, 1]
-                    Sg[f, c, 2 * d] = g0
-                    Sg[f, c, 2 * d + 1] = g1
-        S = np.zeros((5, nc, 2 * nc))
-        for k in range(5):
-            for f in range(5):
-                lk = L[k, f]
-                if lk != 0.0:
-                    S[k] += lk * Sg[f]
-        return S.reshape(5 * nc, 2 * nc)
-
-    @njit(cache=True)
     def _gather_dot(X, rows, cols, f):               # pragma: no cover - compiled
         out = np.zeros(rows.size)
         for i in range(rows.size):
@@ -414,10 +380,6 @@ if COMPILED:
                         x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return _hermite_profile(xs, values, slopes, x)
 
-    def contact_compliance(X: np.ndarray, rr: np.ndarray, cols: np.ndarray, W: np.ndarray,
-                           LW: np.ndarray, L: np.ndarray) -> np.ndarray:
-        return _compliance(X, rr, cols, W, LW, L)
-
     def gather_dot(X: np.ndarray, rows: np.ndarray, cols: np.ndarray, f: np.ndarray
                    ) -> np.ndarray:
         return _gather_dot(X, rows, cols, f)
@@ -440,7 +402,6 @@ else:                                               # pragma: no cover
     scatter_columns = scatter_columns_reference
     newmark_velocity_acceleration = newmark_velocity_acceleration_reference
     history_terms = history_terms_reference
-    contact_compliance = contact_compliance_reference
     gather_dot = gather_dot_reference
     hermite_profile = hermite_profile_reference
     contact_tables = contact_tables_reference

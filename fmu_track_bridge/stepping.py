@@ -127,9 +127,8 @@ class Window:
         self.mon_rows: np.ndarray | None = None         # rows of X of mon_dofs (on demand)
         self.W_mon: Any = None                          # monitor matrix on mon_dofs
         self.cols: dict[int, int] = {}
-        self._gather: np.ndarray | None = None          # see gathered()
-        self._gather_rr: np.ndarray | None = None
-        self._gather_cols: np.ndarray | None = None
+        #: kept column blocks (gathered()): use → (block, rows, columns, matrix)
+        self._gathers: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self.X = np.zeros((self.rows.size, 64))
         self.col_of = np.full(self.dofs.size, -1, dtype=np.int64)
         self.n_columns = 0
@@ -197,24 +196,27 @@ class Window:
             self._static = factorize(self.K, spd=True)
         return self._static
 
-    def gathered(self, rr: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        """The block G (nc, R, nc, P) = X[rr[c, r], cols[d, p]] of the columns between the
-        contacts' output rows ``rr`` and load columns ``cols``, kept between steps: a
+    def gathered(self, rr: np.ndarray, cols: np.ndarray, use: str = "S",
+                 A: np.ndarray | None = None) -> np.ndarray:
+        """The block G (nc, R, nc, P) = A[rr[c, r], cols[d, p]] of the columns (A = X by
+        default, or Z) between the contacts' output rows ``rr`` and load columns ``cols``,
+        kept between steps per ``use`` (the prediction's S, the affine coupling's D): a
         contact's rows and columns change only when it enters another element, and only
-        those are gathered again (X's entries never change once solved). The copy is
+        those are gathered again (the columns never change once solved). The copy is
         contiguous, so assembling S from it reads no scattered memory."""
-        G = self._gather
-        if G is None or G.shape != rr.shape[:1] + rr.shape[1:] + cols.shape:
-            G = self._gather = np.empty(rr.shape + cols.shape)
+        A = self.X if A is None else A
+        kept = self._gathers.get(use)
+        if kept is None or kept[0].shape != rr.shape + cols.shape or kept[3] is not A:
+            G = np.empty(rr.shape + cols.shape)
             new_r = np.ones(rr.shape[0], dtype=bool)
             new_c = np.ones(cols.shape[0], dtype=bool)
         else:
-            assert self._gather_rr is not None and self._gather_cols is not None
-            new_r = np.any(rr != self._gather_rr, axis=1)
-            new_c = np.any(cols != self._gather_cols, axis=1)
+            G = kept[0]
+            new_r = np.any(rr != kept[1], axis=1)
+            new_c = np.any(cols != kept[2], axis=1)
         if new_r.any() or new_c.any():
-            kernels.regather(G, self.X, rr, cols, new_r, new_c)
-        self._gather_rr, self._gather_cols = rr, cols
+            kernels.regather(G, A, rr, cols, new_r, new_c)
+        self._gathers[use] = (G, rr, cols, A)
         return G
 
     def columns(self, d: np.ndarray) -> np.ndarray:

@@ -63,7 +63,9 @@ def test_compliance_and_gather_kernels_equal_their_references():
     W = rng.normal(size=(nc, 5, R))
     LW = rng.normal(size=(nc, 2, P))
     L = rng.normal(size=(5, 5)) * (rng.random((5, 5)) < 0.5)
-    got = kernels.contact_compliance(X, rr, cols, W, LW, L)
+    G = np.empty((nc, R, nc, P))
+    kernels.regather(G, X, rr, cols, np.ones(nc, bool), np.ones(nc, bool))
+    got = kernels.compliance_from_block(G, W, LW, L)
     want = kernels.contact_compliance_reference(X, rr, cols, W, LW, L)
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
     k, c, d, F = 3, 4, 1, 1
