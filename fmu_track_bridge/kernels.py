@@ -343,13 +343,15 @@ if COMPILED:
                         g1 += W[c, f, r] * acc[r, 1]
                     Sg[f, c, 2 * d] = g0
                     Sg[f, c, 2 * d + 1] = g1
-        S = np.zeros((5, nc, 2 * nc))
-        for k in range(5):
+        S = np.zeros((5 * nc, 2 * nc))
+        for k in range(5):                  # scalar loops: array expressions compile slowly
             for f in range(5):
                 lk = L[k, f]
                 if lk != 0.0:
-                    S[k] += lk * Sg[f]
-        return S.reshape(5 * nc, 2 * nc)
+                    for c in range(nc):
+                        for j in range(2 * nc):
+                            S[k * nc + c, j] += lk * Sg[f, c, j]
+        return S
 
     @njit(cache=True)
     def _regather(G, X, rr, cols, new_rows, new_cols):   # pragma: no cover - compiled

@@ -143,7 +143,9 @@ def kernel(Xq: np.ndarray, Xv: np.ndarray, Xr: np.ndarray, fwd: np.ndarray,
     """(F, dF or None, N, dn) as :meth:`WheelRailContact.kernel_reference` returns them;
     ``fwd`` (20, D, n) and ``der`` (14, D, n) the constants of ``KernelConsts`` stacked
     (``der`` any such array when ``derivs`` is False)."""
-    F, dF, N, dn = _compiled(Xq, Xv, Xr, fwd, der, generalized, derivs)
+    # contiguous operands: one compiled signature (numba compiles one per array layout)
+    F, dF, N, dn = _compiled(np.ascontiguousarray(Xq), np.ascontiguousarray(Xv),
+                             np.ascontiguousarray(Xr), fwd, der, generalized, derivs)
     return F, (dF if derivs else None), N, dn
 
 
@@ -167,6 +169,8 @@ _NB = 15          # body + bogie DOFs of a car (fmu_vehicle.car.WHEELSET_DOF0)
 
 def _newton(q, q0, dtv0, ka0, ga0, v0, c_q, h, gam, mdiag, CT, KT, fg, iq, iv, ir, r3,
             fwd, der, S, sS, S_blocks, HP, GT, tol, max_iter):  # pragma: no cover - compiled
+    # scalar loops rather than array expressions: the same operations, compiled in a
+    # fraction of the time numba needs for their array forms
     nc, nd = q.shape
     D, n = iq.shape[1], iq.shape[2]
     Xq = np.empty((4, D, n))
@@ -177,37 +181,70 @@ def _newton(q, q0, dtv0, ka0, ga0, v0, c_q, h, gam, mdiag, CT, KT, fg, iq, iv, i
             for j in range(n):
                 Xr[k, d, j] = r3.flat[ir[k, d, j]]
     nw2 = n // 2
+    q = q.copy()
+    a = np.empty((nc, nd))
+    v = np.empty((nc, nd))
+    R = np.empty((nc, nd))
+    Q = np.empty(nc * nd)
+    T = np.empty((nc, nd))
+    Se = S.copy()
+    Sef = Se.reshape(-1)
+    rhs = np.empty(16)
     dq = np.empty((nc, nd))
+    yes = nc > 0                       # a bool, not a literal True: no second compilation
     big = np.inf
     for it in range(1, max_iter + 1):
-        a = (q - q0 - dtv0) * c_q - ka0
-        v = v0 + h * (ga0 + gam * a)
+        for c in range(nc):
+            for i in range(nd):
+                ai = (q[c, i] - q0[c, i] - dtv0[c, i]) * c_q - ka0[c, i]
+                a[c, i] = ai
+                v[c, i] = v0[c, i] + h * (ga0[c, i] + gam * ai)
         for d in range(D):
             for j in range(n):
                 for k in range(4):
                     Xq[k, d, j] = q.flat[iq[k, d, j]]
                 for k in range(3):
                     Xv[k, d, j] = v.flat[iv[k, d, j]]
-        F, dF, N, dn = _compiled(Xq, Xv, Xr, fwd, der, True, True)
-        Q = np.zeros(nc * nd)              # generalized wheel forces, both wheels summed
+        F, dF, N, dn = _compiled(Xq, Xv, Xr, fwd, der, yes, yes)
+        Q[:] = 0.0                         # generalized wheel forces, both wheels summed
         for k in range(4):
             for j in range(n):
                 Q[iq[k, 0, j]] += F[1 + k, 0, j]
-        R = a * mdiag + v @ CT + q @ KT - fg - Q.reshape(nc, nd)
-        T = np.ascontiguousarray(R[:, :_NB]) @ HP
-        Se = S.copy()
-        Sef = Se.reshape(-1)
+        for c in range(nc):                # R = M a + C v + K q − f_g − Q
+            for i in range(nd):
+                acc_c = 0.0
+                acc_k = 0.0
+                for m in range(nd):
+                    acc_c += v[c, m] * CT[m, i]
+                    acc_k += q[c, m] * KT[m, i]
+                R[c, i] = a[c, i] * mdiag[c, i] + acc_c + acc_k - fg[c, i] - Q[c * nd + i]
+            for i in range(nd):            # T = R_b · HP
+                t = 0.0
+                for m in range(_NB):
+                    t += R[c, m] * HP[m, i]
+                T[c, i] = t
         for r in range(4):
             for cc in range(4):
                 for w in range(nw2):
                     Sef[sS[r, cc, w]] = S_blocks[r, cc, w] - (dF[1 + r, cc, 2 * w]
                                                                 + dF[1 + r, cc, 2 * w + 1])
+        big = 0.0
         for c in range(nc):
-            dqw = np.linalg.solve(Se[c], T[c, :16] - R[c, _NB:])
-            dq[c, _NB:] = dqw
-            dq[c, :_NB] = T[c, 16:] - dqw @ GT
-        q = q + dq
-        big = np.abs(dq).max()
+            for i in range(16):
+                rhs[i] = T[c, i] - R[c, _NB + i]
+            dqw = np.linalg.solve(Se[c], rhs)
+            for i in range(16):
+                dq[c, _NB + i] = dqw[i]
+            for i in range(_NB):
+                t = 0.0
+                for m in range(16):
+                    t += dqw[m] * GT[m, i]
+                dq[c, i] = T[c, 16 + i] - t
+            for i in range(nd):
+                q[c, i] += dq[c, i]
+                ad = abs(dq[c, i])
+                if ad > big or ad != ad:
+                    big = ad
         if big < tol or big != big:
             return q, it, big, F, dF, dn, dq
     return q, max_iter + 1, big, F, dF, dn, dq

@@ -228,8 +228,8 @@ class VehicleModel(TrialCommit):
         self._scQ = np.zeros((4 * n, nc * N_DOF))      # Q contributions (dof, p) → R rows
         self._scQ[np.arange(4 * n), self._iq.ravel()] = 1.0
         # Se[c, 4w + i, 4w + j] ← ∂Q_i/∂q_j (wheelset)
-        self._sS = ((c * 256 + (4 * w) * 17)[None, None, :] + 16 * k4[:, None, None]
-                    + k4[None, :, None])[..., ::2]
+        self._sS = np.ascontiguousarray(((c * 256 + (4 * w) * 17)[None, None, :]
+                                         + 16 * k4[:, None, None] + k4[None, :, None])[..., ::2])
         # same for the Jacobian pass, whose Newton directions (Y, Φ, Ψ, Z) are the DOFs _JDOF
         self._sSj = ((c * 256 + (4 * w) * 17)[None, None, :] + 16 * k4[:, None, None]
                      + _JDOF[None, :, None])[..., ::2]

@@ -39,6 +39,7 @@ from .cosim import (
     resolve_fmus,
     run_cosim,
     split_interface,
+    warm_kernels,
 )
 
 #: the main job's comparison: the explicit schemes on the affine interface (exact without
@@ -287,10 +288,12 @@ def _run_line(task: Mapping[str, Any], summary: Mapping[str, Any]) -> str:
 
 
 def _build_fmus(kwargs: Mapping[str, Any]) -> None:
-    """Build (or find in the cache) the FMUs a co-simulation run will use."""
-    text = effective_scenario(kwargs["scenario_path"], kwargs["overrides"])[0]
+    """Build (or find in the cache) the FMUs a co-simulation run will use, and compile
+    their kernels (:func:`orchestrator.apps.cosim.warm_kernels`)."""
+    text, _, sections = effective_scenario(kwargs["scenario_path"], kwargs["overrides"])
     interface = split_interface(kwargs["scheme"])[1] or "rail"
-    resolve_fmus(text, None, kwargs["fmu_cache"], None, interface)
+    paths, _ = resolve_fmus(text, None, kwargs["fmu_cache"], None, interface)
+    warm_kernels(paths, float(sections["simulation"]["dt"]))
 
 
 def _run_parallel(reference: Mapping[str, Any], tasks: Sequence[Mapping[str, Any]],

@@ -189,6 +189,28 @@ def check_macro_step(H: float, dt: float) -> int:
     return int(round(H / dt))
 
 
+def warm_kernels(paths: Mapping[str, Path], dt: float) -> None:
+    """Instantiate each FMU alone and make one step, so that numba compiles the bundle's
+    kernels into their stable per-user cache (:mod:`orchestrator.fmu_runtime.compiled`)
+    now, once, and not in every co-simulation process that starts next (``ttbi compare
+    --jobs`` runs this beside the monolithic reference). Best effort: the runs report any
+    problem of an FMU themselves."""
+    for name, path in paths.items():
+        try:
+            slave = load_slave(extracted(path), name)
+        except (FMIError, OSError, RuntimeError):
+            continue
+        try:
+            slave.setup(0.0, None, t_stop=None, initialize=False)
+            slave.exit_initialization()
+            slave.do_step(0.0, dt)
+            slave.terminate()
+        except (FMIError, OSError, RuntimeError):
+            pass
+        finally:
+            slave.free()
+
+
 def resolve_fmus(text: str, fmus: str | Path | Mapping[str, str | Path] | None,
                  fmu_cache: str | Path | None, log: Callable[[str], None] | None,
                  interface: str = "rail") -> tuple[dict[str, Path], bool]:

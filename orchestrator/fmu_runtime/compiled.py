@@ -7,12 +7,14 @@ temporary folder on every run for most hosts — so the cache would never be fou
 every run would pay the compilation (seconds). :func:`preload_kernels`, called by a slave
 module before it imports its model, loads each kernel module from a copy at a stable
 per-user path keyed by the source's hash (``$TTBI_KERNEL_CACHE``, else
-``$XDG_CACHE_HOME/ttbi-cosim/kernels``, else ``~/.cache/ttbi-cosim/kernels``), registered
-under the bundle's own module name before the model package is imported, so numba's cache
-next to that copy is reused by every run of the same build (numba's cache refers to the
-module by its name, which is build-specific: one compilation per build and machine). The
-FMU's entry module calls it (:data:`orchestrator.fmu_build.bundle.ENTRY`); in the source
-tree (not a bundle) it does nothing.
+``$XDG_CACHE_HOME/ttbi-cosim/kernels``, else ``~/.cache/ttbi-cosim/kernels``). The copy is
+loaded under a module name made of the kernel's name and that hash (numba's cache refers to
+the module by its name), and registered under the bundle's own module name too, before the
+model package is imported: every FMU whose kernel source is the same — every run of a build,
+and every build of any scenario with this version of the code — reuses numba's cache next
+to that copy, so the kernels are compiled once per machine and version. The FMU's entry
+module calls it (:data:`orchestrator.fmu_build.bundle.ENTRY`); in the source tree (not a
+bundle) it does nothing.
 When the cache folder cannot be written, the modules load from the bundle as usual.
 """
 
@@ -54,8 +56,8 @@ def preload_kernels(package: str, modules: Sequence[str]) -> list[str]:
             continue
         text = src.read_bytes()
         digest = hashlib.sha256(text).hexdigest()[:20]
-        # keyed by the module's full name too: numba's cache refers to the module by name
-        target = kernel_cache() / f"{full}_{digest}" / f"{name}.py"
+        shared = f"ttbi_kernels_{name}_{digest}"      # the same for every build of this code
+        target = kernel_cache() / shared / f"{name}.py"
         try:
             if not target.is_file() or target.read_bytes() != text:
                 target.parent.mkdir(parents=True, exist_ok=True)
@@ -64,15 +66,18 @@ def preload_kernels(package: str, modules: Sequence[str]) -> list[str]:
                 os.replace(tmp, target)
         except OSError:
             continue                     # not writable: numba caches in the bundle, if at all
-        mspec = importlib.util.spec_from_file_location(full, target)
-        if mspec is None or mspec.loader is None:
-            continue
-        module = importlib.util.module_from_spec(mspec)
+        module = sys.modules.get(shared)          # another FMU of this process loaded it
+        if module is None:
+            mspec = importlib.util.spec_from_file_location(shared, target)
+            if mspec is None or mspec.loader is None:
+                continue
+            module = importlib.util.module_from_spec(mspec)
+            sys.modules[shared] = module
+            try:
+                mspec.loader.exec_module(module)
+            except BaseException:
+                del sys.modules[shared]
+                raise
         sys.modules[full] = module          # `from . import name` in the package finds it
-        try:
-            mspec.loader.exec_module(module)
-        except BaseException:
-            del sys.modules[full]
-            raise
         done.append(name)
     return done

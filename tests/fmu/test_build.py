@@ -3,6 +3,7 @@ caching, bundling (the FMUs run without the host's packages) and build errors.""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -174,6 +175,34 @@ def test_two_builds_of_the_vehicle_fmu_in_one_process(fmus, small_text, tmp_path
     assert xa.tolist() == pytest.approx([25.025, 22.525, 7.525, 5.025])
     assert xb[:4].tolist() == pytest.approx((xa + 21.0).tolist())
     assert xb[4:].tolist() == pytest.approx((xa - 4.0).tolist())       # car length 25 m
+
+
+def test_builds_share_one_compilation_of_the_kernels(fmus, fmu_cache, tmp_path):
+    """Two builds (with partials, and lean) of the same code run in fresh processes with an
+    empty kernel cache: the first compiles the numba kernels into one folder per kernel
+    module (named by the module and its source's hash, not by the build), the second
+    adds no folder and no compiled file: it loaded the first one's."""
+    lean = ensure_fmus(SMALL, fmu_cache)
+    cache = tmp_path / "kernels"
+    env = {**os.environ, "TTBI_KERNEL_CACHE": str(cache)}
+    code = textwrap.dedent("""
+        from pathlib import Path
+        from orchestrator.apps.cosim import warm_kernels
+        warm_kernels({{"v": Path({v!r}), "t": Path({t!r})}}, 5e-4)
+    """)
+
+    def files() -> set[str]:
+        return {str(f.relative_to(cache)) for f in cache.rglob("*") if f.is_file()}
+
+    seen = []
+    for pair in (fmus, lean):
+        res = run_script(code.format(v=str(pair["Vehicle"]), t=str(pair["TrackBridge"])), env)
+        assert res.returncode == 0, res.stderr[-2000:]
+        seen.append(files())
+    folders = {f.split("/")[0] for f in seen[0]}
+    assert len(folders) == 2 and all(f.startswith("ttbi_kernels_") for f in folders), folders
+    assert any(f.endswith(".nbc") for f in seen[0])          # compiled code was cached
+    assert seen[1] == seen[0]
 
 
 @pytest.fixture(scope="module")
