@@ -34,9 +34,7 @@ class SparseColumns:
             grown = np.full(max(2 * self.ptr.size, end + 1), self.ptr[start], dtype=np.int64)
             grown[:start + 1] = self.ptr[:start + 1]
             self.ptr = grown
-        big = np.abs(Y) > SPARSE_CUT * np.abs(Y).max(axis=0)
-        cols, rows = np.nonzero(big.T)                  # column-major: sorted by column
-        counts = np.bincount(cols, minlength=end - start)
+        counts, rows, vals = kernels.sparsify(Y, SPARSE_CUT)
         base = int(self.ptr[start])
         top = base + rows.size
         if top > self.idx.size:                         # capacity doubling (amortized)
@@ -46,7 +44,7 @@ class SparseColumns:
             idx[:base], val[:base] = self.idx[:base], self.val[:base]
             self.idx, self.val = idx, val
         self.idx[base:top] = rows
-        self.val[base:top] = Y[rows, cols]
+        self.val[base:top] = vals
         self.ptr[start + 1:end + 1] = base + np.cumsum(counts)
         self.ptr[end + 1:] = self.ptr[end]
 

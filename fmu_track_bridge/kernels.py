@@ -191,6 +191,15 @@ def regather_reference(G: np.ndarray, X: np.ndarray, rr: np.ndarray, cols: np.nd
         G[:, :, d] = X[rr[:, :, None, None], cols[d][None, None, :, :]]
 
 
+def sparsify_reference(Y: np.ndarray, cut: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The entries of each column of Y (n, k) above ``cut`` × the column's largest
+    magnitude: ``(counts (k,), rows, values)``, the rows ascending within a column and the
+    columns one after the other (CSC order)."""
+    big = np.abs(Y) > cut * np.abs(Y).max(axis=0)
+    cols, rows = np.nonzero(big.T)                  # column-major: sorted by column
+    return np.bincount(cols, minlength=Y.shape[1]), rows, Y[rows, cols]
+
+
 if COMPILED:
     @njit(cache=True)
     def _scatter(u, ptr, idx, val, slots, w):       # pragma: no cover - compiled
@@ -378,6 +387,38 @@ if COMPILED:
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
         return _contact_tables(x, x1, x2, base, off, dy, fixed, pos, row_local, load_local)
 
+    @njit(cache=True)
+    def _sparsify(Y, cut):                           # pragma: no cover - compiled
+        n, k = Y.shape
+        top = np.zeros(k)
+        for i in range(n):
+            for j in range(k):
+                a = abs(Y[i, j])
+                if a > top[j]:
+                    top[j] = a
+        counts = np.zeros(k, dtype=np.int64)
+        for i in range(n):
+            for j in range(k):
+                if abs(Y[i, j]) > cut * top[j]:
+                    counts[j] += 1
+        start = np.zeros(k + 1, dtype=np.int64)
+        for j in range(k):
+            start[j + 1] = start[j] + counts[j]
+        rows = np.empty(start[k], dtype=np.int64)
+        vals = np.empty(start[k])
+        fill = start[:k].copy()
+        for i in range(n):                           # rows ascending within each column
+            for j in range(k):
+                y = Y[i, j]
+                if abs(y) > cut * top[j]:
+                    rows[fill[j]] = i
+                    vals[fill[j]] = y
+                    fill[j] += 1
+        return counts, rows, vals
+
+    def sparsify(Y: np.ndarray, cut: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return _sparsify(np.ascontiguousarray(Y), cut)
+
     def hermite_profile(xs: np.ndarray, values: np.ndarray, slopes: np.ndarray,
                         x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return _hermite_profile(xs, values, slopes, x)
@@ -406,6 +447,7 @@ else:                                               # pragma: no cover
     history_terms = history_terms_reference
     gather_dot = gather_dot_reference
     hermite_profile = hermite_profile_reference
+    sparsify = sparsify_reference
     contact_tables = contact_tables_reference
     compliance_from_block = compliance_from_block_reference
     regather = regather_reference

@@ -29,6 +29,9 @@ def test_scatter_and_newmark_kernels_equal_their_references():
     rng = np.random.default_rng(3)
     n = 500
     Y = rng.normal(size=(n, 40)) * (rng.random((n, 40)) < 0.2)
+    for got, want in zip(kernels.sparsify(Y, 1e-3), kernels.sparsify_reference(Y, 1e-3),
+                         strict=True):
+        np.testing.assert_array_equal(got, want)
     cols = SparseColumns()
     cols.append(Y, 0, 40)
     slots = rng.integers(0, 40, 25)
