@@ -13,7 +13,8 @@ Prints, from one run of this script:
   factorizations, compliance-column solves and step solves, 2 mat-vecs per step), and the
   ratio of the truncated run's time loop to each;
 * with ``--spans10``: the same truncated run on 10 spans, per-step time against 3 spans
-  (cost should grow with the train, not the bridge).
+  (cost should grow with the train, not the bridge), also each against its own paired
+  floor (the ratio of the two ratios does not drift with the machine's speed).
 
 Usage: ``python benchmarks/paper_case.py [--duration S] [--skip-full] [--spans10] [--set K=V]``
 (``--duration`` shortens every run to S seconds of simulated time).
@@ -182,12 +183,17 @@ def main() -> None:
                 print(f"   peak {k}: truncated {a:.6g}, untruncated {b:.6g}, "
                       f"difference {100 * (a - b) / b:+.3f} %")
         if args.spans10:
-            ten = timed_run(common + ["truncation.enabled=true", "bridge.n_spans=10"])
+            ten = timed_run(common + ["truncation.enabled=true", "bridge.n_spans=10"],
+                            paired_floor=True)
             report("truncated, 10 spans", ten)
             a = tr["loop"] / tr["steps"]
             b = ten["loop"] / ten["steps"]
             print(f"per-step time 10 spans / 3 spans: {1e3 * b:.3f} / {1e3 * a:.3f} ms = "
-                  f"{b / a:.2f}")
+                  f"{b / a:.2f}; each against its own paired one-solve floor: "
+                  f"{ten['loop'] / ten['paired_floor']:.2f} / "
+                  f"{tr['loop'] / tr['paired_floor']:.2f} = "
+                  f"{(ten['loop'] / ten['paired_floor']) / (tr['loop'] / tr['paired_floor']):.2f}"
+                  " (the machine's drift between the two runs taken out)")
 
 
 if __name__ == "__main__":
