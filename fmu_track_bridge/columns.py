@@ -6,6 +6,13 @@ loads are applied as a sparse update u += Σ_d w_d·K*⁻¹e_d instead of a solv
 (``TrackBridgeStepper._materialize``), and a late correction of the affine coupling the same
 way. Columns are numbered like the window's dense column block ``X`` (append only; a new
 window inherits the columns it keeps).
+
+A column's entries lie in a few runs of consecutive window positions (one per rail, slab
+and girder block of the DOF numbering: about 10 on the paper case), so each column is
+stored as segments of consecutive positions with their values side by side, gaps of up to
+``GAP`` positions filled with zeros (10 % more values, no index per entry): the update
+reads a quarter less memory and writes contiguous runs. Adding the zeros changes no bit of
+the result.
 """
 
 from __future__ import annotations
@@ -13,40 +20,92 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
+from .kernels import index_ranges
 
 #: entries of a column kept: above this fraction of its largest (the updates equal the
 #: solve's to round-off: measured ≤ 1.4e-12 of the wheel forces over a crossing)
 SPARSE_CUT = 1e-16
+#: gaps between kept entries up to this many positions are stored as zeros in one segment
+GAP = 8
+
+
+def _segments(col: np.ndarray, rows: np.ndarray, vals: np.ndarray, n_cols: int
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Segments of entries ``(col, rows, vals)`` sorted by column, then row: segment counts
+    per column (n_cols,), segment start positions and lengths, and the values of all
+    segments back to back (zeros in the merged gaps)."""
+    if not rows.size:
+        return (np.zeros(n_cols, dtype=np.int64), np.zeros(0, dtype=np.int32),
+                np.zeros(0, dtype=np.int32), np.zeros(0))
+    new = np.ones(rows.size, dtype=bool)
+    new[1:] = (col[1:] != col[:-1]) | (rows[1:] - rows[:-1] > GAP)
+    first = np.flatnonzero(new)
+    last = np.append(first[1:] - 1, rows.size - 1)
+    start = rows[first]
+    length = rows[last] - start + 1
+    offset = np.concatenate([[0], np.cumsum(length)[:-1]])
+    seg = np.cumsum(new) - 1                            # segment of each entry
+    dense = np.zeros(int(length.sum()))
+    dense[offset[seg] + rows - start[seg]] = vals
+    counts = np.bincount(col[first], minlength=n_cols)
+    return counts, start.astype(np.int32), length.astype(np.int32), dense
 
 
 class SparseColumns:
-    """Columns 0 … n − 1 in CSC form: ``ptr`` (capacity + 1,), ``idx`` (window positions,
-    int32), ``val``."""
+    """Columns 0 … n − 1 as segments: column c has the segments ``cseg[c] … cseg[c+1] − 1``;
+    segment s covers window positions ``start[s] … start[s] + length[s] − 1`` with the
+    values ``val[off[s] …]``."""
 
     def __init__(self, capacity: int = 64) -> None:
-        self.ptr = np.zeros(capacity + 1, dtype=np.int64)
-        self.idx = np.zeros(0, dtype=np.int32)
+        self.cseg = np.zeros(capacity + 1, dtype=np.int64)
+        self.start = np.zeros(0, dtype=np.int32)
+        self.length = np.zeros(0, dtype=np.int32)
+        self.off = np.zeros(0, dtype=np.int64)
         self.val = np.zeros(0)
+        self.n_vals = 0                                 # values in use (val has spare room)
+
+    def _store(self, first: int, counts: np.ndarray, start: np.ndarray, length: np.ndarray,
+               dense: np.ndarray) -> None:
+        """Append the segments of columns first, first + 1, … (``_segments``' output)."""
+        end = first + counts.size
+        if end + 1 > self.cseg.size:
+            grown = np.full(max(2 * self.cseg.size, end + 1), self.cseg[first], dtype=np.int64)
+            grown[:first + 1] = self.cseg[:first + 1]
+            self.cseg = grown
+        s0 = int(self.cseg[first])
+        self.start = np.concatenate([self.start[:s0], start])
+        self.length = np.concatenate([self.length[:s0], length])
+        base = self.n_vals
+        self.off = np.concatenate([self.off[:s0], base + np.concatenate(
+            [[0], np.cumsum(length, dtype=np.int64)[:-1]]).astype(np.int64)])
+        top = base + dense.size
+        if top > self.val.size:                         # capacity doubling (amortized)
+            val = np.zeros(max(2 * self.val.size, top, 1 << 16))
+            val[:base] = self.val[:base]
+            self.val = val
+        self.val[base:top] = dense
+        self.n_vals = top
+        self.cseg[first + 1:end + 1] = s0 + np.cumsum(counts)
+        self.cseg[end + 1:] = self.cseg[end]
 
     def append(self, Y: np.ndarray, start: int, end: int) -> None:
         """Store columns start … end − 1 from the full columns Y (n_w, end − start)."""
-        if end + 1 > self.ptr.size:
-            grown = np.full(max(2 * self.ptr.size, end + 1), self.ptr[start], dtype=np.int64)
-            grown[:start + 1] = self.ptr[:start + 1]
-            self.ptr = grown
         counts, rows, vals = kernels.sparsify(Y, SPARSE_CUT)
-        base = int(self.ptr[start])
-        top = base + rows.size
-        if top > self.idx.size:                         # capacity doubling (amortized)
-            cap = max(2 * self.idx.size, top, 1 << 16)
-            idx = np.zeros(cap, dtype=np.int32)
-            val = np.zeros(cap)
-            idx[:base], val[:base] = self.idx[:base], self.val[:base]
-            self.idx, self.val = idx, val
-        self.idx[base:top] = rows
-        self.val[base:top] = vals
-        self.ptr[start + 1:end + 1] = base + np.cumsum(counts)
-        self.ptr[end + 1:] = self.ptr[end]
+        col = np.repeat(np.arange(end - start), counts)
+        self._store(start, *_segments(col, rows, vals, end - start))
+
+    def entries(self, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The stored entries of the columns ``cols`` (the zeros of merged gaps too):
+        ``(j, positions, values)``, j the index into ``cols`` of each entry's column."""
+        cols = np.asarray(cols, dtype=np.int64)
+        nseg = self.cseg[cols + 1] - self.cseg[cols]
+        seg = index_ranges(self.cseg[cols], nseg)
+        j = np.repeat(np.arange(cols.size), nseg)
+        n = self.length[seg].astype(np.int64)
+        k = index_ranges(np.zeros(seg.size, dtype=np.int64), n)    # index within the segment
+        pos = np.repeat(self.start[seg].astype(np.int64), n) + k
+        vals = self.val[np.repeat(self.off[seg], n) + k]
+        return np.repeat(j, n), pos, vals
 
     def inherited(self, cols_old: np.ndarray, old_dofs: np.ndarray, new_pos: np.ndarray,
                   capacity: int) -> SparseColumns:
@@ -55,23 +114,20 @@ class SparseColumns:
         ``new_pos`` global → new position, −1 outside); entries outside are dropped (they
         lie beyond the decay length: below the cut)."""
         out = SparseColumns(capacity)
-        n = cols_old.size
-        lens = self.ptr[cols_old + 1] - self.ptr[cols_old]
-        pos = np.repeat(self.ptr[cols_old] - np.concatenate([[0], np.cumsum(lens)[:-1]]),
-                        lens) + np.arange(int(lens.sum()))
-        where = new_pos[old_dofs[self.idx[pos]]]
-        which = np.repeat(np.arange(n), lens)
-        inside = where >= 0
-        out.ptr[1:n + 1] = np.cumsum(np.bincount(which[inside], minlength=n))
-        out.ptr[n + 1:] = out.ptr[n]
-        out.idx = where[inside].astype(np.int32)
-        out.val = self.val[pos][inside]
+        cols_old = np.asarray(cols_old, dtype=np.int64)
+        if cols_old.size:
+            j, pos, vals = self.entries(cols_old)
+            where = new_pos[old_dofs[pos]]
+            keep = (where >= 0) & (vals != 0.0)        # the gap zeros are rebuilt
+            out._store(0, *_segments(j[keep], where[keep], vals[keep], cols_old.size))
         return out
 
     def add_to(self, u: np.ndarray, cols: np.ndarray, weights: np.ndarray) -> None:
         """u += Σ_k weights[k]·column(cols[k]) in place (zero weights skipped)."""
-        kernels.scatter_columns(u, self.ptr, self.idx, self.val, cols, weights)
+        kernels.scatter_segments(u, self.cseg, self.start, self.length, self.off, self.val,
+                                 cols, weights)
 
     @property
     def nbytes(self) -> int:
-        return int(self.ptr.nbytes + self.idx.nbytes + self.val.nbytes)
+        return int(self.cseg.nbytes + self.start.nbytes + self.length.nbytes
+                   + self.off.nbytes + self.val.nbytes)

@@ -21,18 +21,31 @@ except ImportError:                    # pragma: no cover
     COMPILED = False
 
 
-def scatter_columns_reference(u: np.ndarray, ptr: np.ndarray, idx: np.ndarray,
-                              val: np.ndarray, slots: np.ndarray, w: np.ndarray) -> None:
-    """u += Σ_k w[k]·column(slots[k]) in place, column s stored sparse as
-    ``idx[ptr[s]:ptr[s+1]]``, ``val[ptr[s]:ptr[s+1]]``."""
+def index_ranges(first: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """first[i], first[i] + 1, …, first[i] + counts[i] − 1 for every i, concatenated."""
+    counts = np.asarray(counts, dtype=np.int64)
+    ends = np.cumsum(counts)
+    return (np.arange(int(ends[-1]) if ends.size else 0) - np.repeat(ends - counts, counts)
+            + np.repeat(np.asarray(first, dtype=np.int64), counts))
+
+
+def scatter_segments_reference(u: np.ndarray, cseg: np.ndarray, start: np.ndarray,
+                               length: np.ndarray, off: np.ndarray, val: np.ndarray,
+                               slots: np.ndarray, w: np.ndarray) -> None:
+    """u += Σ_k w[k]·column(slots[k]) in place, column c stored as the segments
+    ``cseg[c] … cseg[c+1] − 1``, segment s the values ``val[off[s]:off[s] + length[s]]``
+    at positions ``start[s] …`` (:class:`fmu_track_bridge.columns.SparseColumns`)."""
     keep = w != 0.0
     slots, w = slots[keep], w[keep]
     if not slots.size:
         return
-    lens = ptr[slots + 1] - ptr[slots]
-    pos = np.repeat(ptr[slots] - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens) + \
-        np.arange(int(lens.sum()))
-    u += np.bincount(idx[pos], val[pos] * np.repeat(w, lens), minlength=u.size)
+    nseg = cseg[slots + 1] - cseg[slots]
+    seg = index_ranges(cseg[slots], nseg)
+    n = length[seg].astype(np.int64)
+    k = index_ranges(np.zeros(seg.size, dtype=np.int64), n)
+    pos = np.repeat(start[seg].astype(np.int64), n) + k
+    vals = val[np.repeat(off[seg], n) + k] * np.repeat(np.repeat(w, nseg), n)
+    u += np.bincount(pos, vals, minlength=u.size)
 
 
 def newmark_velocity_acceleration_reference(u1: np.ndarray, u: np.ndarray, v: np.ndarray,
@@ -202,13 +215,16 @@ def sparsify_reference(Y: np.ndarray, cut: float) -> tuple[np.ndarray, np.ndarra
 
 if COMPILED:
     @njit(cache=True)
-    def _scatter(u, ptr, idx, val, slots, w):       # pragma: no cover - compiled
+    def _scatter(u, cseg, start, length, off, val, slots, w):   # pragma: no cover
         for k in range(slots.size):
             wk = w[k]
             if wk != 0.0:
-                s = slots[k]
-                for p in range(ptr[s], ptr[s + 1]):
-                    u[idx[p]] += wk * val[p]
+                c = slots[k]
+                for s in range(cseg[c], cseg[c + 1]):
+                    a = start[s]
+                    o = off[s]
+                    for i in range(length[s]):
+                        u[a + i] += wk * val[o + i]
 
     @njit(cache=True)
     def _velocity_acceleration(u1, u, v, a, a0, a2, a3, dt, gamma):  # pragma: no cover
@@ -427,9 +443,10 @@ if COMPILED:
                    ) -> np.ndarray:
         return _gather_dot(X, rows, cols, f)
 
-    def scatter_columns(u: np.ndarray, ptr: np.ndarray, idx: np.ndarray, val: np.ndarray,
-                        slots: np.ndarray, w: np.ndarray) -> None:
-        _scatter(u, ptr, idx, val, slots, w)
+    def scatter_segments(u: np.ndarray, cseg: np.ndarray, start: np.ndarray,
+                         length: np.ndarray, off: np.ndarray, val: np.ndarray,
+                         slots: np.ndarray, w: np.ndarray) -> None:
+        _scatter(u, cseg, start, length, off, val, slots, w)
 
     def newmark_velocity_acceleration(u1: np.ndarray, u: np.ndarray, v: np.ndarray,
                                       a: np.ndarray, a0: float, a2: float, a3: float,
@@ -442,7 +459,7 @@ if COMPILED:
                       ) -> tuple[np.ndarray, np.ndarray]:
         return _history(u, v, a, *c)
 else:                                               # pragma: no cover
-    scatter_columns = scatter_columns_reference
+    scatter_segments = scatter_segments_reference
     newmark_velocity_acceleration = newmark_velocity_acceleration_reference
     history_terms = history_terms_reference
     gather_dot = gather_dot_reference

@@ -37,11 +37,28 @@ def test_scatter_and_newmark_kernels_equal_their_references():
     slots = rng.integers(0, 40, 25)
     w = rng.normal(size=25)
     w[::5] = 0.0
-    a, b = np.zeros(n), np.zeros(n)
-    kernels.scatter_columns(a, cols.ptr, cols.idx, cols.val, slots, w)
-    kernels.scatter_columns_reference(b, cols.ptr, cols.idx, cols.val, slots, w)
+    a, b, seq = np.zeros(n), np.zeros(n), np.zeros(n)
+    store = (cols.cseg, cols.start, cols.length, cols.off, cols.val)
+    kernels.scatter_segments(a, *store, slots, w)
+    kernels.scatter_segments_reference(b, *store, slots, w)
     np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(a, Y[:, slots] @ w, rtol=1e-12, atol=1e-12)   # the columns
+    for k, c in enumerate(slots):       # entry by entry, in order: the stored gap zeros
+        if w[k] != 0.0:                 # change no bit
+            for i in np.flatnonzero(Y[:, c]):
+                seq[i] += w[k] * Y[i, c]
+    np.testing.assert_array_equal(a, seq)
+    # a new window keeping columns 3, 7, 7, 0 with positions shifted by −100 (entries that
+    # fall outside are dropped)
+    new_pos = np.arange(n) - 100
+    moved = cols.inherited(np.array([3, 7, 7, 0]), np.arange(n), new_pos, 64)
+    for j, c in enumerate([3, 7, 7, 0]):
+        jj, pos, vals = moved.entries(np.array([j]))
+        dense = np.zeros(n)
+        dense[pos] = vals
+        want = np.zeros(n)
+        want[:n - 100] = Y[100:, c]
+        np.testing.assert_array_equal(dense, want)
     u1, u, v, acc = rng.normal(size=(4, n))
     got = kernels.newmark_velocity_acceleration(u1, u, v, acc, 4e6, 2e3, 1.0, 5e-4, 0.5)
     want = kernels.newmark_velocity_acceleration_reference(u1, u, v, acc, 4e6, 2e3, 1.0,
