@@ -67,26 +67,6 @@ def history_terms_reference(u: np.ndarray, v: np.ndarray, a: np.ndarray,
     return a0 * u + a2 * v + a3 * a, a1 * u + a4 * v + a5 * a
 
 
-def contact_compliance_reference(X: np.ndarray, rr: np.ndarray, cols: np.ndarray,
-                                 W: np.ndarray, LW: np.ndarray, L: np.ndarray) -> np.ndarray:
-    """The compliance S (5·nc, 2·nc) of the rail outputs at nc contacts to their forces.
-
-    ``X`` (rows, k) the window's compliance columns K*⁻¹e_d on its stored rows; ``rr``
-    (nc, R) the rows of X the outputs of contact c read and ``W`` (nc, 5, R) the weights of
-    the 5 fields on them; ``cols`` (nc, P) the columns of X of the DOFs contact d loads and
-    ``LW`` (nc, 2, P) the weights of its [Fz, Fy] on them; ``L`` (5, 5) maps the fields to
-    the rail outputs. S[(k, c), (d, F)] = Σ_f L[k, f] Σ_r W[c, f, r] Σ_p X[rr[c, r],
-    cols[d, p]] LW[d, F, p]; rows ordered (output, contact), columns (contact, force).
-    """
-    nc, R = rr.shape
-    P = cols.shape[1]
-    T = X[rr.reshape(-1)[:, None], cols.reshape(-1)[None, :]]          # (nc·R, nc·P)
-    T = T.reshape(nc * R, nc, P).transpose(1, 0, 2) @ LW.transpose(0, 2, 1)
-    T = T.reshape(nc, nc, R, 2).transpose(1, 2, 0, 3).reshape(nc, R, 2 * nc)
-    Sg = (W @ T).transpose(1, 0, 2).reshape(5, nc * nc * 2)          # (field, c, d, F)
-    return (L @ Sg).reshape(5 * nc, 2 * nc)
-
-
 def gather_dot_reference(X: np.ndarray, rows: np.ndarray, cols: np.ndarray,
                          f: np.ndarray) -> np.ndarray:
     """Σ_k X[rows, cols[k]]·f[k]: the columns ``cols`` of X on ``rows`` weighted by f."""
@@ -183,8 +163,14 @@ def contact_tables_reference(x: np.ndarray, x1: np.ndarray, x2: np.ndarray, base
 
 def compliance_from_block_reference(G: np.ndarray, W: np.ndarray, LW: np.ndarray,
                                     L: np.ndarray) -> np.ndarray:
-    """:func:`contact_compliance_reference` from the gathered block G (nc, R, nc, P) =
-    X[rr[c, r], cols[d, p]] (``regather`` keeps it)."""
+    """The compliance S (5·nc, 2·nc) of the rail outputs at nc contacts to their forces,
+    from the gathered block G (nc, R, nc, P) = X[rr[c, r], cols[d, p]] of the window's
+    compliance columns X (``regather`` keeps it): ``rr`` (nc, R) the rows of X the outputs
+    of contact c read and ``W`` (nc, 5, R) the weights of the 5 fields on them; ``cols``
+    (nc, P) the columns of the DOFs contact d loads and ``LW`` (nc, 2, P) the weights of its
+    [Fz, Fy] on them; ``L`` (5, 5) maps the fields to the rail outputs:
+    S[(k, c), (d, F)] = Σ_f L[k, f] Σ_r W[c, f, r] Σ_p G[c, r, d, p] LW[d, F, p]; rows
+    ordered (output, contact), columns (contact, force)."""
     nc = G.shape[0]
     T = np.einsum("crdp,dfp->crdf", G, LW)
     Sg = np.einsum("ckr,crdf->kcdf", W, T).reshape(5, nc * nc * 2)

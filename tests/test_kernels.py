@@ -71,6 +71,13 @@ def test_scatter_and_newmark_kernels_equal_their_references():
         np.testing.assert_array_equal(g, r)
 
 
+def _s_definition(X, rr, cols, W, LW, L):
+    """S[(k, c), (d, F)] = Σ_f L[k, f] Σ_r W[c, f, r] Σ_p X[rr[c, r], cols[d, p]] LW[d, F, p]
+    written out with one einsum, straight from the columns X."""
+    nc = rr.shape[0]
+    G = X[rr[:, :, None, None], cols[None, None]]
+    return np.einsum("kf,cfr,crdp,dFp->kcdF", L, W, G, LW).reshape(5 * nc, 2 * nc)
+
 def test_compliance_and_gather_kernels_equal_their_references():
     """The compliance block S of 6 contacts (R = 10 output rows, P = 8 load DOFs each) from
     random columns, and the weighted gather, against the numpy references; S also against
@@ -86,7 +93,7 @@ def test_compliance_and_gather_kernels_equal_their_references():
     G = np.empty((nc, R, nc, P))
     kernels.regather(G, X, rr, cols, np.ones(nc, bool), np.ones(nc, bool))
     got = kernels.compliance_from_block(G, W, LW, L)
-    want = kernels.contact_compliance_reference(X, rr, cols, W, LW, L)
+    want = _s_definition(X, rr, cols, W, LW, L)
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
     k, c, d, F = 3, 4, 1, 1
     direct = sum(L[k, f] * W[c, f, r] * X[rr[c, r], cols[d, p]] * LW[d, F, p]
@@ -102,7 +109,7 @@ def test_compliance_and_gather_kernels_equal_their_references():
         cols2[2] = rng.integers(0, 70, P)
         regather(G, X, rr2, cols2, np.isin(np.arange(nc), [1, 4]), np.arange(nc) == 2)
         np.testing.assert_array_equal(G, X[rr2[:, :, None, None], cols2[None, None]])
-        want2 = kernels.contact_compliance_reference(X, rr2, cols2, W, LW, L)
+        want2 = _s_definition(X, rr2, cols2, W, LW, L)
         for from_block in (kernels.compliance_from_block,
                            kernels.compliance_from_block_reference):
             np.testing.assert_allclose(from_block(G, W, LW, L), want2, rtol=1e-12,

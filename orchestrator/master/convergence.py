@@ -34,13 +34,7 @@ def group_scales(groups: Sequence[str], running_max: np.ndarray, current: np.nda
     ``current`` (n,) the current values; ``floors`` per-group absolute floors (units of the
     group), ``default_floor`` for the others. Returns (n,) positive scales.
     """
-    g = np.asarray(groups)
-    s = np.empty(len(g))
-    mag = np.maximum(running_max, np.abs(current))
-    for name in set(groups):
-        m = g == name
-        s[m] = max(float(mag[m].max()), floors.get(name, default_floor))
-    return s
+    return GroupScales(groups, floors, default_floor)(running_max, current)
 
 
 class GroupScales:

@@ -69,12 +69,15 @@ def test_group_of_and_scales():
     s = cp.group_scales(groups, np.array([1e5, 2e5, 0.0]), np.array([3e5, 0.0, 1e-20]),
                         {"t:z": 1e-9}, 1e-12)
     assert s.tolist() == [3e5, 3e5, 1e-9]
-    rng = np.random.default_rng(0)                      # the precomputed form, same values
+    rng = np.random.default_rng(0)            # many groups, magnitudes 1e-12 … 1e6, unsorted
     names = [f"g{k}" for k in rng.integers(0, 5, 40)]
     run, cur = rng.normal(size=(2, 40)) * 10.0 ** rng.integers(-12, 6, (2, 40))
     floors = {"g1": 1e3, "g3": 1e-15}
-    assert np.array_equal(cp.GroupScales(names, floors, 1e-9)(np.abs(run), cur),
-                          cp.group_scales(names, np.abs(run), cur, floors, 1e-9))
+    got = cp.GroupScales(names, floors, 1e-9)(np.abs(run), cur)
+    for i, g in enumerate(names):
+        members = [j for j, h in enumerate(names) if h == g]
+        want = max(max(max(abs(run[j]), abs(cur[j])) for j in members), floors.get(g, 1e-9))
+        assert got[i] == want
 
 
 def _solve(relax, A, b, x0, tol=1e-12, max_iter=100):
