@@ -373,16 +373,14 @@ FADE_IN_LENGTH = 20.0
 
 
 class FadeIn:
-    """An irregularity faded in by a smooth ramp w(x): 0 before x0, 1 after x0 + length
-    (w = sin² of the position in the ramp); slopes by the product rule. Called like
-    :meth:`Irregularity.evaluate` (a dict of profiles and ``*_dx`` slopes); ``arrays`` as
-    :meth:`Irregularity.arrays` when the profile has it."""
+    """An irregularity ``profile`` faded in by a smooth ramp w(x): 0 before x0, 1 after
+    x0 + length (w = sin² of the position in the ramp); slopes by the product rule. Called
+    like :meth:`Irregularity.evaluate` (a dict of profiles and ``*_dx`` slopes); ``arrays``
+    like :meth:`Irregularity.arrays`."""
 
-    def __init__(self, evaluate, x0: float, length: float = FADE_IN_LENGTH) -> None:
-        self.evaluate, self.x0, self.length = evaluate, float(x0), float(length)
-        owner = getattr(evaluate, "__self__", None)
-        #: the profile's array evaluation (None for a plain function)
-        self._arrays = getattr(owner, "arrays", None)
+    def __init__(self, profile: Irregularity, x0: float, length: float = FADE_IN_LENGTH
+                 ) -> None:
+        self.profile, self.x0, self.length = profile, float(x0), float(length)
 
     def _ramp(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if x.size and x.min() >= self.x0 + self.length:     # past the ramp: w = 1, w' = 0
@@ -396,7 +394,7 @@ class FadeIn:
     def __call__(self, x: np.ndarray) -> dict[str, np.ndarray]:
         x = np.asarray(x, dtype=float)
         w, dw = self._ramp(x)
-        d = self.evaluate(x)
+        d = self.profile.evaluate(x)
         out = {}
         for k, val in d.items():
             if k.endswith("_dx"):
@@ -405,21 +403,15 @@ class FadeIn:
                 out[k] = w * val
         return out
 
-    @property
-    def has_arrays(self) -> bool:
-        return self._arrays is not None
-
     def arrays(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(values, slopes), each (4, n), of RAILS at x (n,), faded in."""
-        if self._arrays is None:
-            raise TypeError("the faded profile has no array evaluation")
         x = np.asarray(x, dtype=float)
         w, dw = self._ramp(x)
-        val, der = self._arrays(x)
+        val, der = self.profile.arrays(x)
         return w * val, w * der + dw * val
 
 
-def fade_in(evaluate, x0: float, length: float = FADE_IN_LENGTH) -> FadeIn:
-    """``evaluate`` (x → dict of rail profiles and their ``*_dx`` slopes) multiplied by a
-    smooth ramp w(x): 0 before x0, 1 after x0 + length (:class:`FadeIn`)."""
-    return FadeIn(evaluate, x0, length)
+def fade_in(profile: Irregularity, x0: float, length: float = FADE_IN_LENGTH) -> FadeIn:
+    """``profile`` multiplied by a smooth ramp w(x): 0 before x0, 1 after x0 + length
+    (:class:`FadeIn`)."""
+    return FadeIn(profile, x0, length)

@@ -410,7 +410,7 @@ class TrackBridgeStepper:
         if irr is None and p.get("spectrum", "none") not in ("none", "file"):
             irr = Irregularity.from_params(dict(p), (model.x_begin - 100.0,
                                                      model.x_end + 100.0))
-        f = None if irr is None else fade_in(irr.evaluate, start)
+        f = None if irr is None else fade_in(irr, start)
         return cls(model, float(sim["dt"]), n_wheelsets, float(sim["speed"]),
                    float(sim.get("gamma", 0.5)), float(sim.get("beta", 0.25)), f,
                    Truncation.from_sections(sections), sections.get("output"),
@@ -706,7 +706,7 @@ class TrackBridgeStepper:
         prof = self.irregularity
         if prof is None:
             return out
-        if isinstance(prof, FadeIn) and prof.has_arrays:
+        if isinstance(prof, FadeIn):
             val, der = prof.arrays(x)                   # (RAILS, nw)
             out[0], out[1] = val[0:2].T, der[0:2].T
             out[2], out[3] = val[2:4].T, der[2:4].T

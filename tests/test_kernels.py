@@ -148,7 +148,7 @@ def test_irregularity_arrays_equal_the_dict_evaluation():
     from fmu_track_bridge.irregularity import RAILS, Irregularity, fade_in
 
     irr = Irregularity.from_spectrum("german_low", (-10.0, 90.0), seed=4)
-    f = fade_in(irr.evaluate, 5.0, 20.0)
+    f = fade_in(irr, 5.0, 20.0)
     x = np.linspace(-5.0, 60.0, 131)
     val, der = f.arrays(x)
     d = f(x)

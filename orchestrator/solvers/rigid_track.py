@@ -127,7 +127,7 @@ def run_rigid_track(sc: dict, out_dir: str | Path, scenario_path: str = "") -> d
                             scenario_path)
     start = float(x0.max())
     notes = scenario_warnings(sc)
-    rows = simulate_rigid_track(sc, None if irr is None else fade_in(irr.evaluate, start))
+    rows = simulate_rigid_track(sc, None if irr is None else fade_in(irr, start))
     t, first = next(rows)
     names = list(first)
     facts: dict[str, Any] = {"scenario": scenario_path, "method": "rigid_track",
