@@ -8,6 +8,9 @@ loads them with orchestrator.fmi and prints:
 * per-call costs: fmi2SetReal of all inputs, fmi2GetReal of the coupled outputs and of all
   outputs (with monitors), fmi2DoStep beyond the model step, fmi2GetFMUstate +
   fmi2SetFMUstate (+ free), fmi2SerializeFMUstate / fmi2DeSerializeFMUstate and the size;
+  with ``--partials`` (FMUs built with their partial-derivative outputs, as
+  ``iterative:jacobian`` uses them) also fmi2GetReal of all partial derivatives, which the
+  scheme reads once per step;
 * the share of the FMI layer in one coupled paper-case step: the same explicit (Jacobi)
   exchange run once through the FMUs and once with the model objects in-process
   (VehicleModel and TrackBridgeStepper, the code the FMUs wrap), both from the static state
@@ -26,7 +29,7 @@ import numpy as np
 from fmu_track_bridge.stepping import TrackBridgeStepper
 from fmu_vehicle import make_vehicle
 from orchestrator import scenario as scn
-from orchestrator.fmi import Slave, load_slave
+from orchestrator.fmi import Slave, load_slave, parse_partial
 from orchestrator.fmu_build import ensure_fmus
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -129,11 +132,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "paper.toml")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--calls", type=int, default=2000)
+    ap.add_argument("--partials", action="store_true",
+                    help="FMUs with partial-derivative outputs; time reading them too")
     args = ap.parse_args(argv)
     sc = scn.load(args.scenario)
     dt = float(sc["simulation"]["dt"])
     t = time.perf_counter()
-    paths = ensure_fmus(args.scenario)
+    paths = ensure_fmus(args.scenario, partials=args.partials)
     print(f"FMUs for {args.scenario.name}: {time.perf_counter() - t:.1f} s (build or cache)")
     t = time.perf_counter()
     V = load_slave(paths["Vehicle"], "vehicle")
@@ -163,6 +168,12 @@ def main(argv: list[str] | None = None) -> int:
         (f"track getReal, {len(to)} coupled outputs", per_call(lambda: T.get_real_vr(to), n)),
         (f"track getReal, all {len(t_all)} outputs", per_call(lambda: T.get_real_vr(t_all), n)),
     ]
+
+    if args.partials:
+        for name, s in (("vehicle", V), ("track", T)):
+            pv = [s.vr(p) for p in s.names("output") if parse_partial(p)]
+            rows.append((f"{name} getReal, all {len(pv)} partial derivatives",
+                         per_call(lambda s=s, pv=pv: s.get_real_vr(pv), max(20, n // 10))))
 
     def state_cycle(s: Slave) -> None:
         st = s.get_state()
