@@ -46,6 +46,12 @@
  *     unless finalize=yes (then only if this shim initialized it and no instance is alive).
  *  7. Threads: every host thread that calls in gets one persistent Python thread state
  *     (pythonfmu's PyGILState_Ensure/Release otherwise creates and destroys one per call).
+ *  8. Buffers: fmi2GetReal / fmi2SetReal of FAST_MIN or more values hand the host's arrays
+ *     to the slave as two memoryviews (its get_real_into / set_real_from), instead of
+ *     pythonfmu's one Python int and float per value (0.11 us per value: 0.65 ms for the
+ *     5 760 partial derivatives of the paper case's track).  The slave answers False for
+ *     anything but a block of interface variables in step mode; then, as for a slave that
+ *     has no such methods, the call goes through pythonfmu.
  *
  * Build:  cc -shared -fPIC -O2 -fvisibility=hidden -I<fmpy>/c-code -o <id>.so loader.c -ldl -lpthread
  * Debug:  TTBI_FMU_LOADER_DEBUG=1 prints each step to stderr.
@@ -315,6 +321,17 @@ typedef struct {
     char *(*BytesAsString)(PyObj *);
     void (*DecRef)(PyObj *);
     void (*ErrClear)(void);
+    /* the buffer path (optional: without any of them every call goes through pythonfmu) */
+    PyObj *(*SysGetObject)(const char *);
+    PyObj *(*DictGetItem)(PyObj *, PyObj *);
+    int (*DictDelItem)(PyObj *, PyObj *);
+    PyObj *(*LongFromUnsignedLong)(unsigned long);
+    PyObj *(*GetAttrString)(PyObj *, const char *);
+    PyObj *(*CallFunctionObjArgs)(PyObj *, ...);
+    PyObj *(*MemoryViewFromMemory)(char *, ssize_t, int);
+    void (*ErrFetch)(PyObj **, PyObj **, PyObj **);
+    PyObj *(*ObjectStr)(PyObj *);
+    int (*ObjectIsTrue)(PyObj *);
 } pyapi_t;
 
 static int resolve_pyapi(void *h, pyapi_t *a, char *why, size_t cap) {
@@ -350,6 +367,16 @@ static int resolve_pyapi(void *h, pyapi_t *a, char *why, size_t cap) {
     R(BytesAsString, "PyBytes_AsString", 1);
     R(DecRef, "Py_DecRef", 1);
     R(ErrClear, "PyErr_Clear", 1);
+    R(SysGetObject, "PySys_GetObject", 0);
+    R(DictGetItem, "PyDict_GetItem", 0);
+    R(DictDelItem, "PyDict_DelItem", 0);
+    R(LongFromUnsignedLong, "PyLong_FromUnsignedLong", 0);
+    R(GetAttrString, "PyObject_GetAttrString", 0);
+    R(CallFunctionObjArgs, "PyObject_CallFunctionObjArgs", 0);
+    R(MemoryViewFromMemory, "PyMemoryView_FromMemory", 0);
+    R(ErrFetch, "PyErr_Fetch", 0);
+    R(ObjectStr, "PyObject_Str", 0);
+    R(ObjectIsTrue, "PyObject_IsTrue", 0);
 #undef R
     return 0;
 }
@@ -412,6 +439,7 @@ typedef struct {
     char *name, *guid, *resloc;    /* fmi2Instantiate arguments, for re-instantiation      */
     void *thread;                  /* last calling thread (already attached to Python)    */
     fmi2Boolean visible;
+    PyObj *fast_get, *fast_set;    /* the slave's get_real_into / set_real_from, or NULL   */
 } inst_t;
 
 /* Python thread states.  pythonfmu wraps every call in PyGILState_Ensure/Release
@@ -1035,6 +1063,91 @@ FMI2_Export const char *fmi2GetVersion(void) {
     return g_ready ? P.fmi2GetVersion() : fmi2Version; /* "2.0" */
 }
 
+/* ------------------------------------------------------------------------------------ */
+/* the buffer path of fmi2GetReal / fmi2SetReal (header, point 8)                        */
+/* ------------------------------------------------------------------------------------ */
+
+#define FAST_MIN 16          /* fewer values: pythonfmu's path is as fast               */
+#define PYBUF_READ_ 0x100    /* PyBUF_READ, PyBUF_WRITE (Include/memoryobject.h)        */
+#define PYBUF_WRITE_ 0x200
+
+static int fast_api(void) {
+    return g_py.SysGetObject && g_py.DictGetItem && g_py.DictDelItem &&
+           g_py.LongFromUnsignedLong && g_py.GetAttrString && g_py.CallFunctionObjArgs &&
+           g_py.MemoryViewFromMemory && g_py.ErrFetch && g_py.ObjectStr && g_py.ObjectIsTrue;
+}
+
+static void fast_release(inst_t *w) {
+    if (!w->fast_get && !w->fast_set) return;
+    int g = g_py.GILEnsure();
+    if (w->fast_get) g_py.DecRef(w->fast_get);
+    if (w->fast_set) g_py.DecRef(w->fast_set);
+    w->fast_get = w->fast_set = NULL;
+    g_py.GILRelease(g);
+}
+
+/* Right after pythonfmu's fmi2Instantiate, on the same thread: the slave it has just made
+ * left a weak reference to itself in sys._ttbi_new_slaves[thread ident]
+ * (orchestrator/fmu_runtime/slave.py); take its two buffer methods from it. */
+static void fast_claim(inst_t *w) {
+    fast_release(w);
+    if (!fast_api()) return;
+    int g = g_py.GILEnsure();
+    PyObj *reg = g_py.SysGetObject("_ttbi_new_slaves");              /* borrowed */
+    PyObj *key = reg ? g_py.LongFromUnsignedLong((unsigned long)pthread_self()) : NULL;
+    PyObj *ref = key ? g_py.DictGetItem(reg, key) : NULL;            /* borrowed */
+    PyObj *obj = ref ? g_py.CallFunctionObjArgs(ref, NULL) : NULL;   /* the slave or None */
+    if (obj) {
+        w->fast_get = g_py.GetAttrString(obj, "get_real_into");
+        w->fast_set = g_py.GetAttrString(obj, "set_real_from");
+        g_py.DecRef(obj);
+    }
+    if (ref) g_py.DictDelItem(reg, key);
+    if (key) g_py.DecRef(key);
+    g_py.ErrClear();
+    g_py.GILRelease(g);
+    if (!w->fast_get || !w->fast_set) fast_release(w);
+    dbg("%s: buffer path for fmi2GetReal/fmi2SetReal: %s", w->name ? w->name : "?",
+        w->fast_get ? "yes" : "no (through pythonfmu)");
+}
+
+/* 1: the slave served the call (status in *st); 0: it declined, use pythonfmu's path */
+static int fast_call(inst_t *w, PyObj *fn, const fmi2ValueReference vr[], size_t nvr,
+                     void *values, int writable, const char *fname, fmi2Status *st) {
+    int g = g_py.GILEnsure(), served = 0;
+    PyObj *a = g_py.MemoryViewFromMemory((char *)vr, (ssize_t)(nvr * sizeof *vr), PYBUF_READ_);
+    PyObj *b = a ? g_py.MemoryViewFromMemory((char *)values, (ssize_t)(nvr * sizeof(fmi2Real)),
+                                             writable ? PYBUF_WRITE_ : PYBUF_READ_) : NULL;
+    PyObj *r = b ? g_py.CallFunctionObjArgs(fn, a, b, NULL) : NULL;
+    if (r) {
+        served = g_py.ObjectIsTrue(r) == 1;
+        g_py.DecRef(r);
+        *st = fmi2OK;
+    } else {
+        char text[1024] = "unknown error";
+        PyObj *t = NULL, *v = NULL, *tb = NULL;
+        g_py.ErrFetch(&t, &v, &tb);
+        PyObj *str = v ? g_py.ObjectStr(v) : NULL;
+        PyObj *u = str ? g_py.UnicodeAsUTF8String(str) : NULL;
+        if (u) copy(text, sizeof text, g_py.BytesAsString(u));
+        if (u) g_py.DecRef(u);
+        if (str) g_py.DecRef(str);
+        if (t) g_py.DecRef(t);
+        if (v) g_py.DecRef(v);
+        if (tb) g_py.DecRef(tb);
+        g_py.ErrClear();
+        loader_log(&w->host, w->name, fmi2Error, TAG "%s: the Python slave raised an exception: "
+                   "%s", fname, text);
+        *st = fmi2Error;
+        served = 1;
+    }
+    if (b) g_py.DecRef(b);
+    if (a) g_py.DecRef(a);
+    g_py.ErrClear();
+    g_py.GILRelease(g);
+    return served;
+}
+
 static char *dupstr(const char *s) { return s ? strdup(s) : NULL; }
 
 FMI2_Export fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
@@ -1081,6 +1194,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2St
         free(w->name); free(w->guid); free(w->resloc); free(w);
         return NULL;
     }
+    fast_claim(w);
     __atomic_add_fetch(&g_live, 1, __ATOMIC_RELAXED);
     return w;
 }
@@ -1095,6 +1209,7 @@ static int revive(inst_t *w) {
     w->inner = c;
     w->dead = 0;
     w->leaked++;
+    fast_claim(w);
     return 0;
 }
 
@@ -1102,6 +1217,7 @@ FMI2_Export void fmi2FreeInstance(fmi2Component c) {
     inst_t *w = (inst_t *)c;
     if (!w) return;
     begin(w);
+    fast_release(w);
     if (!w->dead && w->inner) P.fmi2FreeInstance(w->inner);
     __atomic_sub_fetch(&g_live, 1, __ATOMIC_RELAXED);
     free(w->name); free(w->guid); free(w->resloc);
@@ -1156,8 +1272,18 @@ FWD(fmi2SetupExperiment,
 FWD(fmi2EnterInitializationMode, (fmi2Component c), (w->inner))
 FWD(fmi2ExitInitializationMode, (fmi2Component c), (w->inner))
 FWD(fmi2Terminate, (fmi2Component c), (w->inner))
-FWD(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]),
-    (w->inner, vr, nvr, value))
+FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                   fmi2Real value[]) {
+    inst_t *w = (inst_t *)c;
+    if (__builtin_expect(w == NULL, 0)) return fmi2Error;
+    if (__builtin_expect(w->dead, 0)) return dead_call(w, "fmi2GetReal");
+    begin(w);
+    fmi2Status st;
+    if (nvr >= FAST_MIN && w->fast_get &&
+        fast_call(w, w->fast_get, vr, nvr, value, 1, "fmi2GetReal", &st))
+        return st;
+    return finish(w, P.fmi2GetReal(w->inner, vr, nvr, value), "fmi2GetReal");
+}
 FWD(fmi2GetInteger,
     (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]),
     (w->inner, vr, nvr, value))
@@ -1166,9 +1292,18 @@ FWD(fmi2GetBoolean,
     (w->inner, vr, nvr, value))
 FWD(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]),
     (w->inner, vr, nvr, value))
-FWD(fmi2SetReal,
-    (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]),
-    (w->inner, vr, nvr, value))
+FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                   const fmi2Real value[]) {
+    inst_t *w = (inst_t *)c;
+    if (__builtin_expect(w == NULL, 0)) return fmi2Error;
+    if (__builtin_expect(w->dead, 0)) return dead_call(w, "fmi2SetReal");
+    begin(w);
+    fmi2Status st;
+    if (nvr >= FAST_MIN && w->fast_set &&
+        fast_call(w, w->fast_set, vr, nvr, (void *)value, 0, "fmi2SetReal", &st))
+        return st;
+    return finish(w, P.fmi2SetReal(w->inner, vr, nvr, value), "fmi2SetReal");
+}
 FWD(fmi2SetInteger,
     (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]),
     (w->inner, vr, nvr, value))

@@ -14,7 +14,9 @@ import json
 import math
 import os
 import sys
+import threading
 import warnings
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -89,6 +91,10 @@ class CoSimSlave(Fmi2Slave):
     # -- construction ------------------------------------------------------------------
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        # the loader's buffer path of fmi2GetReal/fmi2SetReal (loader.c, fast_claim) takes
+        # this instance from here right after pythonfmu has made it, on the same thread
+        sys.__dict__.setdefault("_ttbi_new_slaves", {})[threading.get_ident()] = \
+            weakref.ref(self)
         if not self.resources:
             raise FmuError("no resources folder: the FMU was not extracted completely")
         lib = Path(self.resources).parent / "binaries" / "linux64" / f"{type(self).__name__}.so"
@@ -458,10 +464,38 @@ class CoSimSlave(Fmi2Slave):
                 out.append(math.nan)
         return out
 
+    def get_real_into(self, vr: memoryview, out: memoryview) -> bool:
+        """fmi2GetReal through the loader's buffer path (loader.c): the value references
+        (uint32) and the values (float64) as buffers of the host's arrays, valid during the
+        call only, so no Python object is made per value. Only a block of interface
+        variables in step mode is served here; False sends the call through pythonfmu's
+        :meth:`get_real` instead (same values)."""
+        if self._mode != "step":
+            return False
+        plan = self.fast.read_plan_raw(vr.tobytes())
+        if plan is None:
+            return False
+        values = np.frombuffer(out, dtype=np.float64)
+        values[:] = self._read_array(plan, values.size)
+        return True
+
+    def set_real_from(self, vr: memoryview, values: memoryview) -> bool:
+        """fmi2SetReal through the loader's buffer path (see :meth:`get_real_into`): a block
+        of coupled inputs; False sends the call through pythonfmu's :meth:`set_real`."""
+        plan = self.fast.write_plan_raw(vr.tobytes())
+        if plan is None:
+            return False
+        self._write(plan, np.frombuffer(values, dtype=np.float64))
+        return True
+
     def _read_fast(self, plan: list[tuple[int, np.ndarray, np.ndarray]], n: int
                    ) -> list[float]:
+        return self._read_array(plan, n).tolist()
+
+    def _read_array(self, plan: list[tuple[int, np.ndarray, np.ndarray]], n: int
+                    ) -> np.ndarray:
         if len(plan) == 1 and plan[0][0] == PARTIALS:
-            return self._partial_values()[plan[0][2]].tolist()   # a block of partials
+            return self._partial_values()[plan[0][2]]           # a block of partials
         out = np.empty(n)
         for kind, where, pos in plan:
             if kind == PORTS:
@@ -475,7 +509,7 @@ class CoSimSlave(Fmi2Slave):
             else:
                 values = self._partial_values()
             out[where] = values[pos]
-        return out.tolist()
+        return out
 
     def _monitor_dict(self) -> dict[str, float]:
         """The monitors at the current state (computed on first read after a doStep)."""
@@ -525,7 +559,10 @@ class CoSimSlave(Fmi2Slave):
         if plan is None:
             self._set(vrs, values, Real, float)
             return
-        vals = np.asarray(values, dtype=float)        # all coupled inputs: one array write
+        self._write(plan, np.asarray(values, dtype=float))   # coupled inputs: array writes
+
+    def _write(self, plan: list[tuple[int, np.ndarray, np.ndarray]], vals: np.ndarray
+               ) -> None:
         for q, where, flat in plan:
             self._inputs[self.in_ports[q].key].reshape(-1)[flat] = vals[where]
         self._dirty = True

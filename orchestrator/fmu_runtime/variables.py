@@ -130,8 +130,8 @@ class FastAccess:
 
     inputs: dict[int, tuple[int, int]] = field(default_factory=dict)
     outputs: dict[int, tuple[int, int]] = field(default_factory=dict)
-    _reads: dict[tuple[int, ...], Plan | None] = field(default_factory=dict)
-    _writes: dict[tuple[int, ...], Plan | None] = field(default_factory=dict)
+    _reads: dict[tuple[int, ...] | bytes, Plan | None] = field(default_factory=dict)
+    _writes: dict[tuple[int, ...] | bytes, Plan | None] = field(default_factory=dict)
 
     def read_plan(self, vrs: list[int]) -> Plan | None:
         """Segments ``(source, where, positions)`` of a list of output references that all
@@ -151,6 +151,21 @@ class FastAccess:
             self._reads.clear()
         self._reads[key] = plan
         return plan
+
+    def read_plan_raw(self, raw: bytes) -> Plan | None:
+        """:meth:`read_plan` of the value references in ``raw`` (uint32, native order, as
+        the loader's buffer path passes them), cached under those bytes."""
+        if raw not in self._reads:
+            plan = self.read_plan(np.frombuffer(raw, dtype=np.uint32).tolist())
+            self._reads[raw] = plan
+        return self._reads[raw]
+
+    def write_plan_raw(self, raw: bytes) -> Plan | None:
+        """:meth:`write_plan` of the value references in ``raw`` (see read_plan_raw)."""
+        if raw not in self._writes:
+            plan = self.write_plan(np.frombuffer(raw, dtype=np.uint32).tolist())
+            self._writes[raw] = plan
+        return self._writes[raw]
 
     def write_plan(self, vrs: list[int]) -> Plan | None:
         """Segments ``(port index, where, flat indices)`` of a list of distinct input

@@ -93,6 +93,19 @@ def test_each_fmu_alone_in_a_c_host_with_an_empty_environment(host, fmus, tmp_pa
     assert rows.shape == (STEPS + 1, len(outs)) and np.isfinite(rows).all()
 
 
+def test_the_loader_takes_the_slaves_buffer_path_in_a_c_host(host, fmus, tmp_path):
+    """The Python that the loader itself started gives it the slave's get_real_into /
+    set_real_from (loader.c, point 8), as fmpy's Python does (tests/fmu/test_buffer_path.py
+    checks the values)."""
+    d = _unzip(fmus["TrackBridge"], tmp_path / "tb")
+    info = read_model(fmus["TrackBridge"])
+    res = _run(host, _plan(tmp_path / "plan", [(d, "track_bridge")],
+                           [(0, info.variables[info.names("output")[0]].vr)], steps=3),
+               env={"TTBI_FMU_LOADER_DEBUG": "1"})
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "track_bridge: buffer path for fmi2GetReal/fmi2SetReal: yes" in res.stderr
+
+
 def test_the_pair_in_a_c_host_equals_the_same_scheme_in_fmpy(host, girder_fmus, tmp_path):
     """Vehicle and TrackBridge coupled by the C host (Jacobi, H = dt, 1000 steps, empty
     environment) against the same scheme run by fmpy in this process: bit for bit."""
