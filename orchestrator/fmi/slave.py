@@ -201,6 +201,7 @@ class Slave:
         self.time = float("nan")
         self._mark = 0  # number of messages recorded so far (not bounded by log_limit)
         self._blocks: dict[tuple[int, ...], Any] = {}
+        self._by_id: dict[int, tuple[tuple[int, ...], Any]] = {}
         self._state_times: dict[int, float] = {}
         self._fmu: Any = None
         self._own_dir: str | None = None
@@ -333,13 +334,21 @@ class Slave:
         self._call("fmi2SetReal", self._fmu.setReal, list(vrs), [float(x) for x in values])
 
     def _refs(self, vrs: Sequence[int]) -> Any:
-        """A cached ctypes array of value references."""
+        """A cached ctypes array of value references: found by the identity of ``vrs`` when
+        the caller passes the same (unchanged) sequence again, as the master does for its
+        blocks, else by its values."""
+        hit = self._by_id.get(id(vrs))
+        if hit is not None and hit[0] is vrs and len(hit[1]) == len(vrs):
+            return hit[1]
         key = tuple(vrs)
         refs = self._blocks.get(key)
         if refs is None:
             if len(self._blocks) >= 32:
                 self._blocks.clear()
+                self._by_id.clear()
             refs = self._blocks[key] = (ctypes.c_uint * len(key))(*key)
+        if isinstance(vrs, tuple):              # immutable: safe to find by identity
+            self._by_id[id(vrs)] = (vrs, refs)
         return refs
 
     def get_real_vr(self, vrs: Sequence[int]) -> np.ndarray:

@@ -37,7 +37,7 @@ class Diverged(Exception):
 
 
 def interface_partials(master: Master, order: Sequence[str], iterated: np.ndarray) -> dict[
-        str, tuple[np.ndarray, np.ndarray, list[int]]]:
+        str, tuple[np.ndarray, np.ndarray, tuple[int, ...]]]:
     """Per FMU the partial-derivative outputs ``'d(out)/d(in)'`` between its coupled outputs
     and its coupled inputs that the chain rule needs: (rows into its coupled outputs, columns
     into its coupled inputs, value references). An output's row is needed when the output is
@@ -68,7 +68,7 @@ def interface_partials(master: Master, order: Sequence[str], iterated: np.ndarra
     for n in order:
         keep = [e for e in found[n] if int(plan.src_of[n][e[0]]) in needed]
         out[n] = (np.array([e[0] for e in keep], dtype=int),
-                  np.array([e[1] for e in keep], dtype=int), [e[2] for e in keep])
+                  np.array([e[1] for e in keep], dtype=int), tuple(e[2] for e in keep))
     return out
 
 

@@ -116,10 +116,12 @@ class Plan:
     sources: list[str]                  # unique source names fmu.var
     conn_src: np.ndarray                # (m,) source index of each connection
     src_of: dict[str, np.ndarray]       # fmu → source indices it produces
-    src_vrs: dict[str, list[int]]       # fmu → their value references
+    # value references as tuples: immutable, so the FMU wrapper finds its ctypes array of a
+    # block by the tuple's identity (orchestrator.fmi.slave.Slave._refs)
+    src_vrs: dict[str, tuple[int, ...]]  # fmu → their value references
     in_conn: dict[str, np.ndarray]      # fmu → connection indices it consumes
-    in_vrs: dict[str, list[int]]        # fmu → their value references
-    rec_vrs: dict[str, list[int]]       # fmu → value references of recorded variables
+    in_vrs: dict[str, tuple[int, ...]]   # fmu → their value references
+    rec_vrs: dict[str, tuple[int, ...]]  # fmu → value references of recorded variables
     rec_cols: dict[str, np.ndarray]     # fmu → their columns in the recorded row
 
 
@@ -173,7 +175,9 @@ def make_plan(infos: Mapping[str, ModelInfo], conns: Sequence[Connection],
         rec_cols[split_name(r)[0]].append(j)
     as_arr = {k: np.asarray(v, dtype=int) for k, v in src_of.items()}
     return Plan(names=names, conns=list(conns), sources=sources,
-                 conn_src=np.asarray(conn_src, dtype=int), src_of=as_arr, src_vrs=src_vrs,
+                 conn_src=np.asarray(conn_src, dtype=int), src_of=as_arr,
+                 src_vrs={k: tuple(v) for k, v in src_vrs.items()},
                  in_conn={k: np.asarray(v, dtype=int) for k, v in in_conn.items()},
-                 in_vrs=in_vrs, rec_vrs=rec_vrs,
+                 in_vrs={k: tuple(v) for k, v in in_vrs.items()},
+                 rec_vrs={k: tuple(v) for k, v in rec_vrs.items()},
                  rec_cols={k: np.asarray(v, dtype=int) for k, v in rec_cols.items()})
