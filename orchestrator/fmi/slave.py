@@ -348,6 +348,8 @@ class Slave:
                 self._by_id.clear()
             refs = self._blocks[key] = (ctypes.c_uint * len(key))(*key)
         if isinstance(vrs, tuple):              # immutable: safe to find by identity
+            if len(self._by_id) >= 64:           # callers that make a new tuple each time
+                self._by_id.clear()
             self._by_id[id(vrs)] = (vrs, refs)
         return refs
 
