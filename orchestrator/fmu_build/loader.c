@@ -1372,7 +1372,9 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component c) {
         return fmi2OK; /* a fresh pythonfmu instance is the reset state */
     }
     begin(w);
-    return finish(w, P.fmi2Reset(w->inner), "fmi2Reset");
+    fmi2Status st = finish(w, P.fmi2Reset(w->inner), "fmi2Reset");
+    fast_claim(w); /* pythonfmu's reset makes a new Python slave (PySlaveInstance::initialize) */
+    return st;
 }
 
 FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {

@@ -90,3 +90,18 @@ def test_an_exception_in_the_buffer_path_is_an_fmi_error_with_its_message(fmus):
         assert "fmi2GetReal: the Python slave raised an exception" in str(exc.value)
         assert any("made to fail" in m.message for m in s.log)
         np.testing.assert_array_equal(s.get_real(outs), _one_by_one(s, outs))   # usable
+
+
+def test_after_fmi2Reset_blocks_come_from_the_new_slave(fmus):
+    """pythonfmu's fmi2Reset makes a new Python slave (PySlaveInstance::initialize); the
+    loader must take that one's buffer methods, not keep the old slave's."""
+    with opened(fmus["TrackBridge"], "tb") as s:
+        _track_inputs(s, 0)
+        s.do_step(0.0, DT)
+        outs = s.names("output")
+        stepped = s.get_real(outs)
+        s._call("fmi2Reset", s._fmu.reset)
+        s.setup()
+        fresh = s.get_real(outs)
+        np.testing.assert_array_equal(fresh, _one_by_one(s, outs))
+        assert not np.array_equal(fresh, stepped, equal_nan=True)
