@@ -338,7 +338,7 @@ class Slave:
         the caller passes the same (unchanged) sequence again, as the master does for its
         blocks, else by its values."""
         hit = self._by_id.get(id(vrs))
-        if hit is not None and hit[0] is vrs and len(hit[1]) == len(vrs):
+        if hit is not None and hit[0] is vrs:
             return hit[1]
         key = tuple(vrs)
         refs = self._blocks.get(key)
