@@ -1272,18 +1272,23 @@ FWD(fmi2SetupExperiment,
 FWD(fmi2EnterInitializationMode, (fmi2Component c), (w->inner))
 FWD(fmi2ExitInitializationMode, (fmi2Component c), (w->inner))
 FWD(fmi2Terminate, (fmi2Component c), (w->inner))
-FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                   fmi2Real value[]) {
-    inst_t *w = (inst_t *)c;
-    if (__builtin_expect(w == NULL, 0)) return fmi2Error;
-    if (__builtin_expect(w->dead, 0)) return dead_call(w, "fmi2GetReal");
-    begin(w);
-    fmi2Status st;
-    if (nvr >= FAST_MIN && w->fast_get &&
-        fast_call(w, w->fast_get, vr, nvr, value, 1, "fmi2GetReal", &st))
-        return st;
-    return finish(w, P.fmi2GetReal(w->inner, vr, nvr, value), "fmi2GetReal");
-}
+/* fmi2GetReal / fmi2SetReal: FWD, but a block of FAST_MIN values or more is offered to the
+ * slave's buffer method first (header, point 8) */
+#define FWD_REAL(NAME, VALUE_T, FAST, WRITABLE)                                            \
+    FMI2_Export fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                                VALUE_T value[]) {                                         \
+        inst_t *w = (inst_t *)c;                                                           \
+        if (__builtin_expect(w == NULL, 0)) return fmi2Error;                              \
+        if (__builtin_expect(w->dead, 0)) return dead_call(w, #NAME);                      \
+        begin(w);                                                                          \
+        fmi2Status st;                                                                     \
+        if (nvr >= FAST_MIN && w->FAST &&                                                  \
+            fast_call(w, w->FAST, vr, nvr, (void *)value, WRITABLE, #NAME, &st))           \
+            return st;                                                                     \
+        return finish(w, P.NAME(w->inner, vr, nvr, value), #NAME);                         \
+    }
+
+FWD_REAL(fmi2GetReal, fmi2Real, fast_get, 1)
 FWD(fmi2GetInteger,
     (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]),
     (w->inner, vr, nvr, value))
@@ -1292,18 +1297,7 @@ FWD(fmi2GetBoolean,
     (w->inner, vr, nvr, value))
 FWD(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]),
     (w->inner, vr, nvr, value))
-FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                   const fmi2Real value[]) {
-    inst_t *w = (inst_t *)c;
-    if (__builtin_expect(w == NULL, 0)) return fmi2Error;
-    if (__builtin_expect(w->dead, 0)) return dead_call(w, "fmi2SetReal");
-    begin(w);
-    fmi2Status st;
-    if (nvr >= FAST_MIN && w->fast_set &&
-        fast_call(w, w->fast_set, vr, nvr, (void *)value, 0, "fmi2SetReal", &st))
-        return st;
-    return finish(w, P.fmi2SetReal(w->inner, vr, nvr, value), "fmi2SetReal");
-}
+FWD_REAL(fmi2SetReal, const fmi2Real, fast_set, 0)
 FWD(fmi2SetInteger,
     (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]),
     (w->inner, vr, nvr, value))
