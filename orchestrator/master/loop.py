@@ -14,6 +14,7 @@ import time
 import warnings
 from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -72,6 +73,51 @@ def interface_partials(master: Master, order: Sequence[str], iterated: np.ndarra
     return out
 
 
+@dataclass(frozen=True)
+class ChainLink:
+    """One FMU's factor of the chain rule of :meth:`Loop.interface_jacobian`, its index
+    arithmetic done once per run. The FMU's outputs o depend on its inputs through its
+    partial derivatives P (value references ``vrs``): a forward input is another FMU's
+    output of this sweep (``y[fwd_src]``), a backward input is an iterate itself. So
+    do/dx = P_fwd · dy[fwd_src]/dx + P_back scattered into the iterates' columns."""
+
+    name: str
+    out_rows: np.ndarray    # its coupled outputs' positions in y, (n_out,)
+    vrs: tuple[int, ...]    # its partial-derivative outputs, in the order of the masks
+    fwd: np.ndarray         # bool over vrs: the partial is with respect to a forward input
+    fwd_flat: np.ndarray    # flat positions of those in P_fwd, (n_out, fwd_src.size)
+    fwd_src: np.ndarray     # positions in y of the sources of the forward inputs
+    back_flat: np.ndarray   # flat positions of the others in do/dx, (n_out, n_x)
+    back_unique: bool       # no two backward partials land on one entry (else summed)
+
+
+def chain_links(plan: Any, order: Sequence[str], partials: dict[str, tuple[
+        np.ndarray, np.ndarray, tuple[int, ...]]], backward: np.ndarray,
+        x_pos: np.ndarray) -> list[ChainLink]:
+    """The :class:`ChainLink` of every FMU with coupled inputs, in sweep order.
+    ``partials`` as :func:`interface_partials` returns it, ``backward`` per connection,
+    ``x_pos`` the iterate index of each source (−1 if not iterated)."""
+    n_x = int(np.count_nonzero(x_pos >= 0))
+    links = []
+    for n in order:
+        idx = plan.in_conn[n]
+        if not idx.size:
+            continue
+        rows, cols, vrs = partials[n]
+        src, back = plan.conn_src[idx], backward[idx]
+        fwd_inputs = np.flatnonzero(~back)
+        fwd_index = np.full(idx.size, -1, dtype=np.int64)
+        fwd_index[fwd_inputs] = np.arange(fwd_inputs.size)
+        fwd = ~back[cols] if len(vrs) else np.zeros(0, dtype=bool)
+        back_flat = rows[~fwd] * n_x + x_pos[src[cols[~fwd]]]
+        links.append(ChainLink(
+            name=n, out_rows=plan.src_of[n], vrs=vrs, fwd=fwd,
+            fwd_flat=rows[fwd] * fwd_inputs.size + fwd_index[cols[fwd]],
+            fwd_src=src[fwd_inputs], back_flat=back_flat,
+            back_unique=np.unique(back_flat).size == back_flat.size))
+    return links
+
+
 class Recorder:
     """Observer that keeps every row and the per-step diagnostics for the result."""
 
@@ -124,7 +170,9 @@ class Loop:
         self.slaves: dict[str, Slave] = {}
         self.warnings: list[str] = []
         self.wall = self.init_time = 0.0
-        self.jac = (interface_partials(master, self.order, self.it_src)
+        self.jac = (chain_links(plan, self.order,
+                                interface_partials(master, self.order, self.it_src),
+                                self.backward, self.x_pos)
                     if isinstance(self.iteration, InterfaceJacobianNewton) else None)
         self._t = master.t_start                      # start of the current macro step
         self._states: dict[str, Any] = {}             # FMU states saved at its start
@@ -251,27 +299,27 @@ class Loop:
 
     def interface_jacobian(self) -> np.ndarray:
         """dG/dx of the last sweep from the FMUs' partial-derivative outputs (chain rule
-        along the sweep order; undeclared partial derivatives are zero)."""
-        plan, jp = self.plan, self.jac
-        assert jp is not None
+        along the sweep order, :class:`ChainLink`; undeclared partial derivatives are
+        zero)."""
+        assert self.jac is not None
         n_x = self.it_src.size
-        dy = np.zeros((len(plan.sources), n_x))
-        for n in self.order:
-            idx = plan.in_conn[n]
-            if not idx.size:
-                continue
-            src = plan.conn_src[idx]
-            du = dy[src]                                   # forward inputs: through y
-            back = np.flatnonzero(self.backward[idx])
-            du[back] = 0.0
-            du[back, self.x_pos[src[back]]] = 1.0          # backward inputs: x itself
-            rows, cols, vrs = jp[n]
-            if vrs:
-                J = np.zeros((plan.src_of[n].size, idx.size))
-                J[rows, cols] = self.slaves[n].get_real_vr(vrs)
-                dy[plan.src_of[n]] = J @ du
+        dy = np.zeros((len(self.plan.sources), n_x))
+        for link in self.jac:
+            if not link.vrs:
+                d = np.zeros((link.out_rows.size, n_x))
             else:
-                dy[plan.src_of[n]] = 0.0
+                values = self.slaves[link.name].get_real_vr(link.vrs)
+                if link.fwd_src.size:
+                    P = np.zeros((link.out_rows.size, link.fwd_src.size))
+                    P.reshape(-1)[link.fwd_flat] = values[link.fwd]
+                    d = P @ dy[link.fwd_src]
+                else:
+                    d = np.zeros((link.out_rows.size, n_x))
+                if link.back_unique:
+                    d.reshape(-1)[link.back_flat] += values[~link.fwd]
+                else:
+                    np.add.at(d.reshape(-1), link.back_flat, values[~link.fwd])
+            dy[link.out_rows] = d
         return dy[self.it_src]
 
     # -- macro steps -------------------------------------------------------------------------
