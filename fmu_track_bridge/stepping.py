@@ -803,9 +803,13 @@ class TrackBridgeStepper:
         """Step t → t+dt under end-of-step contact forces at x; rail outputs at t+dt
         (not committed)."""
         p = self.predict(dt, x)
-        F = np.stack([np.asarray(Fz, float), np.asarray(Fy, float)], axis=-1)
+        F = np.empty((self.n_wheelsets, 2, 2))
+        F[..., 0] = np.reshape(Fz, (self.n_wheelsets, 2))
+        F[..., 1] = np.reshape(Fy, (self.n_wheelsets, 2))
         self.finish(p, F)
-        return p.rail(F)
+        assert self._pending is not None
+        r = self._pending[2].copy()           # (finish computed it; the state keeps its own)
+        return {k: r[i] for i, k in enumerate(RAIL_KEYS)}
 
     def commit(self) -> None:
         """Accept the pending step."""
