@@ -50,6 +50,8 @@ class Parameters:
         self.text = built_text
         self.overrides: dict[str, Any] = {}
         self._cache: tuple[tuple, Sections] | None = None
+        self._fmu_only = frozenset(p.name for p in declared if p.fmu_only)
+        self._key: tuple | None = None          # key(), until a parameter changes
 
     # -- values ------------------------------------------------------------------------
     @staticmethod
@@ -97,16 +99,22 @@ class Parameters:
             self.overrides.pop(p.name, None)
         else:
             self.overrides[p.name] = value
-        self._cache = None
+        self._cache = self._key = None
 
     def key(self) -> tuple:
         """What the model depends on: equal keys give equal models."""
-        fmu = {p.name for p in self.declared if p.fmu_only}
-        return (self.text, tuple(sorted((k, v) for k, v in self.overrides.items()
-                                        if k not in fmu)))
+        if self._key is None:
+            self._key = (self.text, tuple(sorted(
+                (k, v) for k, v in self.overrides.items() if k not in self._fmu_only)))
+        return self._key
 
     def restore(self, text: str, overrides: Mapping[str, Any]) -> None:
-        self.text, self.overrides, self._cache = text, dict(overrides), None
+        """The scenario text and parameters of a saved FMU state (a rollback: usually the
+        current ones, which keeps the validated sections)."""
+        if text == self.text and overrides == self.overrides:
+            return
+        self.text, self.overrides = text, dict(overrides)
+        self._cache = self._key = None
 
     # -- validated scenario ------------------------------------------------------------
     def sections(self) -> Sections:
