@@ -14,6 +14,12 @@ Prints, from one run of this script:
   from the monolithic run (wheel forces, bridge mid-span uz);
 * with ``--paired``: each iterative scheme and the monolithic solver advanced in lockstep
   in one process, timed separately (the fairest ratio on a machine whose speed drifts);
+* with ``--breakdown`` (and ``--paired``): where the co-simulation step's time goes (doStep
+  of each FMU, FMU states, getReal/setReal, the interface Jacobian, recording, the master's
+  rest; :class:`Breakdown`), each also as a multiple of the monolithic step;
+* with ``--matched``: the same paired timing at the monolithic Newton's convergence criterion
+  (every force residual below its tolerance × the static wheel load, :func:`matched`), with
+  both runs' differences from a monolithic run 1 000 times tighter;
 * for each explicit scheme (default ``jacobi``, ``gauss-seidel``): the largest stable H,
   found by doubling H from dt until a run is unstable (diverged, a wheel-force error above
   half the peak force, or one growing tenfold: :func:`orchestrator.compare.stability`), and
@@ -22,7 +28,8 @@ Prints, from one run of this script:
   (when it is above dt: at H = dt the iterative runs above answer it).
 
 Usage: ``python benchmarks/cosim_vs_monolithic.py [--scenario FILE] [--duration S]
-[--set K=V] [--tol 1e-8] [--repeat N] [--json PATH]`` (``--duration`` shortens every run to
+[--set K=V] [--tol 1e-8] [--paired [--breakdown]] [--matched] [--repeat N] [--json PATH]``
+(``--explicit none`` skips the explicit schemes) (``--duration`` shortens every run to
 S seconds of simulated time; the full paper case takes about a minute monolithically and much
 longer co-simulated). Timings are wall-clock and noisy on a shared machine (±30 % between
 runs measured): ``--repeat`` takes the fastest of N interleaved runs of each.
@@ -38,6 +45,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from orchestrator import scenario as scn
 from orchestrator.apps.compare import (
     compare_overrides,
@@ -45,7 +54,7 @@ from orchestrator.apps.compare import (
     quantity_channels,
     stability,
 )
-from orchestrator.apps.cosim import run_cosim
+from orchestrator.apps.cosim import VEHICLE, default_floors, run_cosim
 from orchestrator.io.results import ResultWriter, read_results
 from orchestrator.solvers.monolithic import MonolithicSolver, run_monolithic
 
@@ -68,34 +77,171 @@ def _cosim(args: argparse.Namespace, ov: list[str], scheme: str, H: float, out: 
             "errors": metrics, "error_growth": growth[0]}
 
 
+class Breakdown:
+    """Where the time of a paired co-simulation step goes: timers around the master's FMU
+    calls (:class:`orchestrator.fmi.Slave`) and around its interface Jacobian and recording
+    (:class:`orchestrator.master.loop.Loop`), installed for one run. A call counts in the
+    part of the outermost timed call it is made in (the partial derivatives read for the
+    Jacobian count there, not as getReal); the monolithic steps made inside the recording
+    callback are left out. Steps 2… are timed (the first includes one-time work)."""
+
+    def __init__(self) -> None:
+        from orchestrator.fmi import Slave
+        from orchestrator.master.loop import Loop
+
+        self.parts: dict[str, float] = {}
+        self.on = False
+        self._outer: str | None = None
+        self._excluded = 0.0
+        self._patches: list[tuple[type, str, Any]] = []
+        self.steps, self._start, self._last = 0, 0.0, 0.0
+        self._mono = self._mono_last = 0.0     # monolithic time since step 1, its last step
+        for name in ("do_step",):
+            self._wrap(Slave, name, lambda o: f"doStep {o.instance_name}")
+        for name in ("get_state", "set_state", "free_state"):
+            self._wrap(Slave, name, "get/set/free FMU state")
+        self._wrap(Slave, "set_real_vr", "setReal (coupled inputs)")
+        self._wrap(Slave, "get_real_vr", "getReal (coupled outputs)")
+        self._wrap(Loop, "interface_jacobian", "partials read + interface Jacobian")
+        self._wrap(Loop, "record_row", "recording (monitors read, checks, results file)")
+
+    def _wrap(self, cls: type, name: str, part: Any) -> None:
+        orig = getattr(cls, name)
+        bd = self
+
+        def timed(obj: Any, *a: Any, **k: Any) -> Any:
+            if not bd.on or bd._outer is not None:
+                return orig(obj, *a, **k)
+            bd._outer = part(obj) if callable(part) else part
+            ex0, t0 = bd._excluded, time.perf_counter()
+            try:
+                return orig(obj, *a, **k)
+            finally:
+                key = bd._outer
+                bd.parts[key] = (bd.parts.get(key, 0.0) + time.perf_counter() - t0
+                                 - (bd._excluded - ex0))
+                bd._outer = None
+
+        self._patches.append((cls, name, orig))
+        setattr(cls, name, timed)
+
+    def step_started(self, n: int) -> None:
+        """Called at the start of the monolithic step after macro step n."""
+        now = time.perf_counter()
+        if n == 1:
+            self.on, self._start = True, now
+        self._last, self.steps = now, n - 1
+
+    def mono_time(self, seconds: float) -> None:
+        """The monolithic step just made took ``seconds``."""
+        self._excluded += seconds
+        if self.on:
+            self._mono += seconds
+            self._mono_last = seconds
+
+    def close(self) -> dict[str, float]:
+        """Remove the timers; ms per step of each part, the master's rest and the total."""
+        for cls, name, orig in reversed(self._patches):
+            setattr(cls, name, orig)
+        n = max(self.steps, 1)
+        # the monolithic steps between the first and the last timed point: all but the last
+        total = self._last - self._start - (self._mono - self._mono_last)
+        out = {k: 1e3 * v / n for k, v in sorted(self.parts.items(), key=lambda kv: -kv[1])}
+        out["master (iteration, extrapolation, checks, the rest)"] = (
+            1e3 * total / n - sum(out.values()))
+        out["co-simulation step (steps 2…)"] = 1e3 * total / n
+        return out
+
+
 def paired(args: argparse.Namespace, ov: list[str], ref_sc: dict, scheme: str,
-           out: Path) -> dict[str, Any]:
+           out: Path, *, tol: float | None = None, floors: dict[str, float] | None = None,
+           tag: str = "paired", breakdown: bool = False) -> dict[str, Any]:
     """The co-simulation and the monolithic solver advanced in lockstep in one process: after
     each macro step (H = dt) the monolithic solver makes its step (with its monitors and a
     results row, as ``ttbi run`` does), timed on its own. Both thus run under the same
-    machine conditions, which drift by up to ±40 % over a minute on a shared machine."""
+    machine conditions, which drift by up to ±40 % over a minute on a shared machine.
+    ``tol`` (default ``--tol``) and ``floors`` (default: the master's) of the co-simulation;
+    its results go to ``out/<scheme>_<tag>``; ``breakdown``: also where the co-simulation's
+    time goes (:class:`Breakdown`; its timers add about 1 µs per timed call, some 35 calls
+    per step: under 0.5 % of a step)."""
     solver = MonolithicSolver.from_params(ref_sc, args.scenario)
     solver.initialize()
     names, units, desc = solver.channel_names()
     writer = ResultWriter(out / "monolithic_paired", names, units, desc)
     clock = {"mono": 0.0, "steps": 0}
 
+    bd = Breakdown() if breakdown else None
+
     def hook(n: int) -> None:
+        if bd is not None:
+            bd.step_started(n)
         t0 = time.perf_counter()
         it = solver.step()
         writer.write(n * solver.dt, solver.row(it))
-        clock["mono"] += time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        clock["mono"] += dt
         clock["steps"] += 1
+        if bd is not None:
+            bd.mono_time(dt)
 
-    with writer:
-        s = run_cosim(args.scenario, ov, scheme, tol=args.tol, max_iter=args.max_iter,
-                      out_dir=out / f"{scheme.replace(':', '_')}_paired",
-                      fmu_cache=args.fmu_cache, plots=False, check=False, step_hook=hook)
+    try:
+        with writer:
+            s = run_cosim(args.scenario, ov, scheme, tol=args.tol if tol is None else tol,
+                          max_iter=args.max_iter, floors=floors,
+                          out_dir=out / f"{scheme.replace(':', '_')}_{tag}",
+                          fmu_cache=args.fmu_cache, plots=False, check=False, step_hook=hook)
+    finally:
+        parts = bd.close() if bd is not None else None
     cosim = s["loop_time_s"] - clock["mono"]
     n = clock["steps"]
     return {"scheme": scheme, "steps": n, "monolithic_s": clock["mono"], "cosim_s": cosim,
+            "out": str(out / f"{scheme.replace(':', '_')}_{tag}"),
             "ratio": cosim / clock["mono"] if clock["mono"] else None,
-            "mean_iterations": s.get("mean_iterations"), "status": s["status"]}
+            "mean_iterations": s.get("mean_iterations"), "status": s["status"],
+            "breakdown_ms_per_step": parts}
+
+
+def matched(args: argparse.Namespace, ov: list[str], ref_sc: dict, ref: tuple, mono: dict,
+            channels: dict, iterative: list[str], out: Path, dt: float,
+            record: dict[str, Any]) -> None:
+    """Paired timing at the monolithic Newton's own convergence criterion.
+
+    The monolithic Newton stops when every wheel–rail force residual is below
+    tol_m × P0 (P0 the static wheel load). The master's relative residual scales each force
+    group by its largest |value| (floored at 1e-3 P0), so at the same ``tol`` its test on
+    the lateral forces is up to 1 000 times stricter. Here the force groups are floored at
+    P0 and the co-simulation's tolerance is tol_m × P0 / max |Fz| (max over the reference
+    run): every force's test is then at least as strict as the monolithic one. Both runs
+    are compared with a monolithic run at tol_m / 1000.
+    """
+    from fmu_vehicle import make_vehicle
+
+    P0 = float(make_vehicle(dict(ref_sc)).static_wheel_load)
+    rn, rd = ref
+    peak = float(np.max(np.abs(rd[:, [rn.index(c) for c in channels["wheel_force"]]])))
+    tol_m = float(mono["tolerance"])
+    tol_c = tol_m * P0 / max(peak, P0)
+    floors = dict(default_floors(ref_sc))
+    floors[f"{VEHICLE}:Fz"] = floors[f"{VEHICLE}:Fy"] = P0
+    tight_sc = scn.load(args.scenario, list(ov) + [f"solver.tolerance={tol_m * 1e-3!r}"])
+    run_monolithic(tight_sc, out / "monolithic_tight", args.scenario)
+    tight = read_results(out / "monolithic_tight")
+    e_mono = error_metrics(tight, ref, dt, channels)[0]
+    print(f"\npaired timing at the monolithic criterion (force scales floored at P0 = "
+          f"{P0:.6g} N, tol {tol_m:g} × P0 / max|Fz| = {tol_c:.3g}); max rel. difference "
+          f"Fz / uz from a monolithic run at tol {tol_m * 1e-3:g}:")
+    print(f"  {'monolithic at tol ' + format(tol_m, 'g'):<28} "
+          f"{e_mono['wheel_force']['max_rel'] or 0:.2e} / "
+          f"{e_mono['bridge_uz']['max_rel'] or 0:.2e}")
+    for scheme in iterative:
+        p = paired(args, ov, ref_sc, scheme, out, tol=tol_c, floors=floors, tag="matched")
+        e = error_metrics(tight, read_results(p["out"]), dt, channels)[0]
+        p.update(tol=tol_c, floors=floors, errors_vs_tight=e, monolithic_errors_vs_tight=e_mono)
+        record.setdefault("matched", []).append(p)
+        print(f"  {scheme:<28} {p['steps']} steps: co-simulation {p['cosim_s']:.2f} s, "
+              f"monolithic {p['monolithic_s']:.2f} s, ratio {p['ratio']:.2f} "
+              f"({p['mean_iterations'] or 0:.2f} sweeps/step, {p['status']}); "
+              f"{e['wheel_force']['max_rel'] or 0:.2e} / {e['bridge_uz']['max_rel'] or 0:.2e}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,6 +272,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--paired", action="store_true",
                     help="also time each iterative scheme in lockstep with the monolithic "
                          "solver in one process (see paired())")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="with --paired: also print where the co-simulation step's time goes "
+                         "(see Breakdown)")
+    ap.add_argument("--matched", action="store_true",
+                    help="also time each iterative scheme paired at the monolithic Newton's "
+                         "convergence criterion (see matched())")
     ap.add_argument("--repeat", type=int, default=1, metavar="N",
                     help="time the monolithic run and each iterative scheme N times, "
                          "interleaved, and report the fastest of each (default 1)")
@@ -203,15 +355,24 @@ def main(argv: list[str] | None = None) -> int:
     if args.paired:
         print("\npaired timing (co-simulation and monolithic solver in lockstep, one process):")
         for scheme in iterative:
-            p = paired(args, ov, ref_sc, scheme, out)
+            p = paired(args, ov, ref_sc, scheme, out, breakdown=args.breakdown)
             record.setdefault("paired", []).append(p)
             print(f"  {scheme:<28} {p['steps']} steps: co-simulation {p['cosim_s']:.2f} s, "
                   f"monolithic {p['monolithic_s']:.2f} s, ratio {p['ratio']:.2f} "
                   f"({p['mean_iterations'] or 0:.2f} sweeps/step, {p['status']})")
+            if p["breakdown_ms_per_step"]:
+                mono_ms = 1e3 * p["monolithic_s"] / max(p["steps"], 1)
+                print(f"    where a co-simulation step's time goes (ms/step; the monolithic "
+                      f"step: {mono_ms:.3f} ms):")
+                for part, ms in p["breakdown_ms_per_step"].items():
+                    print(f"      {ms:7.3f}  {ms / mono_ms:5.2f}× mono  {part}")
+
+    if args.matched:
+        matched(args, ov, ref_sc, ref, mono, channels, iterative, out, dt, record)
 
     print(f"\nexplicit schemes, H doubled from dt (up to {2 ** args.max_doublings} dt):")
     failed_at: list[float] = []
-    for scheme in [s for s in args.explicit.split(",") if s]:
+    for scheme in [s for s in args.explicit.split(",") if s and s != "none"]:
         largest, where = None, None
         for k in range(args.max_doublings + 1):
             H = dt * 2 ** k
