@@ -159,8 +159,7 @@ class TrackBridge(CoSimSlave):
         if mode == "affine":              # the first model with its sensitivity D_0
             F = np.stack([self._inputs["Fz"], self._inputs["Fy"]], axis=-1)
             rail = self.affine.start(self._inputs["x"], F, sensitivity=True)
-            self._outputs = {k: np.array(v, float).reshape(self._outputs[k].shape)
-                             for k, v in self._with_model(self._rail(rail)).items()}
+            self._set_outputs(self._with_model(self._rail(rail)))
             self._monitors = dict(self.model_monitors())
         elif self.params.sections()["track"]["type"] == "slab":
             self._warn(RAIL_WARNING)

@@ -53,6 +53,24 @@ from .variables import (
 STEP_TOLERANCE = 1.0e-6
 
 
+def _port_size(ports: tuple[Port | Block, ...], nw: int) -> int:
+    return sum(math.prod(p.shape(nw)) for p in ports)
+
+
+def _port_views(ports: tuple[Port | Block, ...], nw: int
+                ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """One float array for the values of ``ports`` (in their order) and each port's view
+    of it, shaped as the port (``nw`` wheelsets)."""
+    buf = np.zeros(_port_size(ports, nw))
+    views, start = {}, 0
+    for p in ports:
+        shape = p.shape(nw)
+        size = math.prod(shape)
+        views[p.key] = buf[start:start + size].reshape(shape)
+        start += size
+    return buf, views
+
+
 def read_build_info(resources: str | os.PathLike) -> dict[str, Any]:
     """The ``build.json`` of an FMU's resources folder."""
     return json.loads((Path(resources) / BUILD_INFO).read_text(encoding="utf-8"))
@@ -124,11 +142,18 @@ class CoSimSlave(Fmi2Slave):
                                        not (Path(self.resources) / LOADER_INI).is_file())
         nw = self.n_wheelsets
         start = self.info.get("input_start", {})
-        self._inputs = {p.key: np.array(start.get(p.key, 0.0), float) * np.ones(p.shape(nw))
-                        for p in self.in_ports}
+        # inputs and outputs are views of one array each, in port order (the model's ports
+        # first): one finiteness test covers them, a block read is a slice. Their arrays are
+        # never replaced, only written (the input setters hold them)
+        self._in_buf, self._inputs = _port_views(self.in_ports, nw)
+        for port in self.in_ports:
+            self._inputs[port.key][...] = np.array(start.get(port.key, 0.0), float)
+        self._in_checked = self._in_buf[:_port_size(self.INPUTS, nw)]
         self._prev = {k: v.copy() for k, v in self._inputs.items()}
-        self._outputs = {p.key: np.full(p.shape(nw), np.nan) for p in self.out_ports}
-        self._checked = frozenset(p.key for p in self.OUTPUTS)   # must stay finite
+        self._out_buf, self._outputs = _port_views(self.out_ports, nw)
+        self._out_buf[:] = np.nan
+        self._out_new, self._outputs_new = _port_views(self.out_ports, nw)   # a step's, checked
+        self._out_checked = self._out_new[:_port_size(self.OUTPUTS, nw)]     # before kept
         self._monitor_names = [m[0] for m in self.info["monitors"]]
         self._monitors: dict[str, float] | None = {}    # None: not computed since doStep
         self.model: Any = None
@@ -347,12 +372,19 @@ class CoSimSlave(Fmi2Slave):
         self._ensure_model()
         self._check_inputs("initialization")
         out = self.static({k: v.copy() for k, v in self._inputs.items()})
-        self._outputs = {k: np.array(v, float).reshape(self._outputs[k].shape)
-                         for k, v in out.items()}
+        self._set_outputs(out)
         self._monitors = dict(self.model_monitors())
         self._dirty = False
 
+    def _set_outputs(self, out: dict[str, np.ndarray]) -> None:
+        """Make ``out`` (port key → array of the port's size) the current outputs."""
+        for key, a in out.items():
+            view = self._outputs[key]
+            view[...] = np.reshape(np.asarray(a, float), view.shape)
+
     def _check_inputs(self, where: str) -> None:
+        if np.isfinite(self._in_checked).all():
+            return
         for port in self.INPUTS:
             a = self._inputs[port.key]
             if not np.isfinite(a).all():
@@ -426,18 +458,22 @@ class CoSimSlave(Fmi2Slave):
         new = self._inputs
         try:
             out = self.macro_step(k, dt, new, self._prev)
+            self._out_new[:] = self._out_buf          # (a slave may return only some ports)
             for key, a in out.items():
-                if key in self._checked and not np.isfinite(a).all():
-                    raise FmuError(f"output {key} is not finite at t = "
-                                   f"{(self._n + k) * dt:.9g} s (diverged)")
+                view = self._outputs_new[key]
+                view[...] = np.reshape(np.asarray(a, float), view.shape)
+            if not np.isfinite(self._out_checked).all():
+                bad = next(p.key for p in self.OUTPUTS
+                           if not np.isfinite(self._outputs_new[p.key]).all())
+                raise FmuError(f"output {bad} is not finite at t = "
+                               f"{(self._n + k) * dt:.9g} s (diverged)")
         except Exception as exc:      # noqa: BLE001
             if snapshot is not None:
                 self.set_model_state(snapshot)
             self._report(_message(f"doStep(t = {t:.9g} s, H = {h:.9g} s)", exc)
                          + "; the FMU stays at t = " + f"{now:.9g} s")
             return False
-        self._outputs = {key: np.array(a, float).reshape(self._outputs[key].shape)
-                         for key, a in out.items()}
+        self._out_buf[:] = self._out_new
         self._monitors = None       # computed when read: the sweeps of an iteration need none
         self._prev = {key: a.copy() for key, a in new.items()}
         self._n += k
@@ -449,7 +485,7 @@ class CoSimSlave(Fmi2Slave):
             try:
                 self._refresh()
             except Exception as exc:      # noqa: BLE001
-                self._outputs = {k: np.full_like(v, np.nan) for k, v in self._outputs.items()}
+                self._out_buf[:] = np.nan
                 self._monitors = {}
                 self._report(_message("initialization", exc), once=True)
         plan = self.fast.read_plan(vrs)
@@ -499,7 +535,7 @@ class CoSimSlave(Fmi2Slave):
         out = np.empty(n)
         for kind, where, pos in plan:
             if kind == PORTS:
-                values = np.concatenate([self._outputs[p.key].ravel() for p in self.out_ports])
+                values = self._out_buf
             elif kind == MONITORS:
                 mon = self._monitor_dict()
                 if self._monitor_array[0] is not mon:   # once per state, not per read

@@ -95,3 +95,35 @@ def test_staged_bundle_runs_like_the_source_tree(tmp_path: Path, infos: dict) ->
     assert np.abs(tree).max() > 0
     assert "from orchestrator" not in (root / "fmu_track_bridge" / "slave.py").read_text()
     assert entry.read_text().count(f"from {root.name}.fmu_track_bridge.slave import") == 1
+
+
+def test_a_non_finite_output_fails_the_step_and_keeps_the_outputs(tmp_path: Path,
+                                                                   infos: dict) -> None:
+    """doStep refuses a step whose model output is NaN, naming the output, and the FMU's
+    outputs stay those of the step before (none of the failed step's values is kept); a
+    model that returns only some ports leaves the others as they were."""
+    from fmu_vehicle.slave import Vehicle
+
+    s = Vehicle(instance_name="v", resources=_resources(tmp_path, infos["Vehicle"]))
+    _drive(s, 1, VEHICLE_OUT)
+    outputs = [ref for ref, v in s.vars.items() if v.causality.name == "output"]
+    before = s.get_real(outputs)
+    real, reports = s.macro_step, []
+    s._report = lambda message, **_: reports.append(message)
+
+    def nan_fz(*args):
+        out = dict(real(*args))
+        out["Fz"] = out["Fz"].copy()
+        out["Fz"][1, 0] = np.nan
+        return out
+
+    s.macro_step = nan_fz
+    assert not s.do_step(5e-4, 5e-4)
+    assert "output Fz is not finite" in reports[-1]
+    np.testing.assert_array_equal(s.get_real(outputs), before)
+
+    s.macro_step = lambda *args: {"Fy": np.zeros_like(real(*args)["Fy"])}
+    assert s.do_step(5e-4, 5e-4)
+    vr = {v.name: ref for ref, v in s.vars.items()}
+    fz, fy = s.get_real([vr["wheelset[2].left.Fz"], vr["wheelset[2].left.Fy"]])
+    assert fz == before[outputs.index(vr["wheelset[2].left.Fz"])] and fy == 0.0
