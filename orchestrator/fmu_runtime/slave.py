@@ -149,7 +149,8 @@ class CoSimSlave(Fmi2Slave):
         for port in self.in_ports:
             self._inputs[port.key][...] = np.array(start.get(port.key, 0.0), float)
         self._in_checked = self._in_buf[:_port_size(self.INPUTS, nw)]
-        self._prev = {k: v.copy() for k, v in self._inputs.items()}
+        self._prev_buf, self._prev = _port_views(self.in_ports, nw)   # inputs at the step's start
+        self._prev_buf[:] = self._in_buf
         self._out_buf, self._outputs = _port_views(self.out_ports, nw)
         self._out_buf[:] = np.nan
         self._out_new, self._outputs_new = _port_views(self.out_ports, nw)   # a step's, checked
@@ -411,7 +412,7 @@ class CoSimSlave(Fmi2Slave):
                 if not self._restored:
                     self.after_initialization()
             if not self._restored:          # a state set in initialization mode is kept
-                self._prev = {k: v.copy() for k, v in self._inputs.items()}
+                self._prev_buf[:] = self._in_buf
         except Exception as exc:      # noqa: BLE001 - reported through FMI, never raised
             self._fail(_message("exitInitializationMode", exc)
                        + " (the FMU cannot step; fix the parameters or inputs and "
@@ -475,7 +476,7 @@ class CoSimSlave(Fmi2Slave):
             return False
         self._out_buf[:] = self._out_new
         self._monitors = None       # computed when read: the sweeps of an iteration need none
-        self._prev = {key: a.copy() for key, a in new.items()}
+        self._prev_buf[:] = self._in_buf
         self._n += k
         self.partials.invalidate(stepped=True)
         return True
@@ -621,8 +622,8 @@ class CoSimSlave(Fmi2Slave):
                 "format": 1, "kind": self.KIND, "build": self.info["key"],
                 "scenario": self.params.text, "overrides": dict(self.params.overrides),
                 "n": self._n, "dt": self._dt, "mode": self._mode,
-                "inputs": copy_tree(self._inputs), "prev": copy_tree(self._prev),
-                "outputs": copy_tree(self._outputs),
+                "inputs": self._in_buf.copy(), "prev": self._prev_buf.copy(),
+                "outputs": self._out_buf.copy(),
                 "monitors": None if self._monitors is None else dict(self._monitors),
                 "model": copy_tree(self.model_state()),
             }
@@ -644,10 +645,13 @@ class CoSimSlave(Fmi2Slave):
             self._ensure_model()
             self.partials.invalidate(stepped=False)
             self.set_model_state(copy_tree(state["model"]))
-            for name in ("inputs", "prev", "outputs"):
-                target = getattr(self, f"_{name}")
-                for k, v in state[name].items():
-                    target[k][...] = v      # in place: input setters hold these arrays
+            for name, buf in (("inputs", self._in_buf), ("prev", self._prev_buf),
+                              ("outputs", self._out_buf)):
+                values = np.asarray(state[name], dtype=float)
+                if values.shape != buf.shape:
+                    raise FmuError(f"the state has {values.size} {name} values, this FMU "
+                                   f"{buf.size}")
+                buf[:] = values             # in place: input setters hold views of it
             mon = state["monitors"]
             self._monitors = None if mon is None else dict(mon)
             self._n = int(state["n"])
