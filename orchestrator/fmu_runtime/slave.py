@@ -34,7 +34,7 @@ from .description import add_dependencies, add_initial_unknowns, add_units
 from .naming import fmi_name, fmi_unit
 from .parameters import Parameters
 from .partials import PartialOutputs
-from .state import copy_tree, decode_state, encode_state
+from .state import decode_state, encode_state
 from .variables import (
     COUPLING,
     MONITORS,
@@ -625,7 +625,7 @@ class CoSimSlave(Fmi2Slave):
                 "inputs": self._in_buf.copy(), "prev": self._prev_buf.copy(),
                 "outputs": self._out_buf.copy(),
                 "monitors": None if self._monitors is None else dict(self._monitors),
-                "model": copy_tree(self.model_state()),
+                "model": self.model_state(),
             }
         except Exception as exc:      # noqa: BLE001
             self._report(_message("fmi2GetFMUstate", exc))
@@ -644,7 +644,7 @@ class CoSimSlave(Fmi2Slave):
             self.params.restore(state["scenario"], state["overrides"])
             self._ensure_model()
             self.partials.invalidate(stepped=False)
-            self.set_model_state(copy_tree(state["model"]))
+            self.set_model_state(state["model"])
             for name, buf in (("inputs", self._in_buf), ("prev", self._prev_buf),
                               ("outputs", self._out_buf)):
                 values = np.asarray(state[name], dtype=float)
@@ -741,7 +741,13 @@ class CoSimSlave(Fmi2Slave):
         raise NotImplementedError
 
     def model_state(self) -> Any:
+        """The model's complete state as a tree (:mod:`.state`) that the model never modifies
+        afterwards: copies, or arrays it never writes in place (marked read-only). The FMU
+        state holds it as it is, without another copy."""
         return self.model.get_state()
 
     def set_model_state(self, state: Any) -> None:
+        """Restore :meth:`model_state`. The tree stays in the saved FMU state and may be
+        restored again (every sweep of an iteration), so the model keeps no writeable array
+        of it: it copies what it will modify."""
         self.model.set_state(state)

@@ -88,19 +88,3 @@ def decode_state(data: bytes) -> Any:
         return o
 
     return dec(meta["body"])
-
-
-def copy_tree(o: Any) -> Any:
-    """Deep copy of a state tree (arrays copied, immutable leaves shared). Read-only arrays
-    are immutable leaves too: a model marks the arrays of its state read-only when it never
-    modifies them in place (the track–bridge stepper's DOF vectors), so a state costs no
-    copy of them and a restored state is the same objects (its caches stay valid)."""
-    if isinstance(o, np.ndarray):
-        return o if not o.flags.writeable else o.copy()
-    if isinstance(o, dict):
-        return {k: copy_tree(v) for k, v in o.items()}
-    if isinstance(o, list):
-        return [copy_tree(x) for x in o]
-    if isinstance(o, tuple):
-        return tuple(copy_tree(x) for x in o)
-    return o
