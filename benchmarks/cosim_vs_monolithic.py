@@ -96,8 +96,7 @@ class Breakdown:
         self._patches: list[tuple[type, str, Any]] = []
         self.steps, self._start, self._last = 0, 0.0, 0.0
         self._mono = self._mono_last = 0.0     # monolithic time since step 1, its last step
-        for name in ("do_step",):
-            self._wrap(Slave, name, lambda o: f"doStep {o.instance_name}")
+        self._wrap(Slave, "do_step", lambda o: f"doStep {o.instance_name}")
         for name in ("get_state", "set_state", "free_state"):
             self._wrap(Slave, name, "get/set/free FMU state")
         self._wrap(Slave, "set_real_vr", "setReal (coupled inputs)")

@@ -377,10 +377,13 @@ class CoSimSlave(Fmi2Slave):
         self._monitors = dict(self.model_monitors())
         self._dirty = False
 
-    def _set_outputs(self, out: dict[str, np.ndarray]) -> None:
-        """Make ``out`` (port key → array of the port's size) the current outputs."""
+    def _set_outputs(self, out: dict[str, np.ndarray],
+                     views: dict[str, np.ndarray] | None = None) -> None:
+        """Write ``out`` (port key → array of the port's size) into the port views
+        ``views`` (default: the current outputs)."""
+        views = self._outputs if views is None else views
         for key, a in out.items():
-            view = self._outputs[key]
+            view = views[key]
             view[...] = np.reshape(np.asarray(a, float), view.shape)
 
     def _check_inputs(self, where: str) -> None:
@@ -460,9 +463,7 @@ class CoSimSlave(Fmi2Slave):
         try:
             out = self.macro_step(k, dt, new, self._prev)
             self._out_new[:] = self._out_buf          # (a slave may return only some ports)
-            for key, a in out.items():
-                view = self._outputs_new[key]
-                view[...] = np.reshape(np.asarray(a, float), view.shape)
+            self._set_outputs(out, self._outputs_new)
             if not np.isfinite(self._out_checked).all():
                 bad = next(p.key for p in self.OUTPUTS
                            if not np.isfinite(self._outputs_new[p.key]).all())

@@ -22,7 +22,7 @@ import numpy as np
 from ..fmi import FMIError, Slave, parse_partial, partial_name
 from .convergence import GroupScales
 from .extrapolation import extrapolate
-from .plan import MasterError, NonConvergenceError, split_name
+from .plan import MasterError, NonConvergenceError, Plan, split_name
 from .result import MasterResult, StepInfo
 from .schemes import InterfaceJacobianNewton, SchemeSpec
 
@@ -91,7 +91,7 @@ class ChainLink:
     back_unique: bool       # no two backward partials land on one entry (else summed)
 
 
-def chain_links(plan: Any, order: Sequence[str], partials: dict[str, tuple[
+def chain_links(plan: Plan, order: Sequence[str], partials: dict[str, tuple[
         np.ndarray, np.ndarray, tuple[int, ...]]], backward: np.ndarray,
         x_pos: np.ndarray) -> list[ChainLink]:
     """The :class:`ChainLink` of every FMU with coupled inputs, in sweep order.
