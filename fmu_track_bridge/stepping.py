@@ -45,6 +45,13 @@ from .model import TrackBridgeModel
 from .newmark import factorize
 
 RAIL_KEYS = ("z", "vz", "y", "vy", "phi")
+
+
+def rail_dict(r: np.ndarray) -> dict[str, np.ndarray]:
+    """Rail outputs (5, nw, 2) in RAIL_KEYS order as a dict of (nw, 2) views."""
+    return {k: r[i] for i, k in enumerate(RAIL_KEYS)}
+
+
 #: the quasi-static velocity v0 = d/dt u_st(x(t)) at t = 0 of :meth:`TrackBridgeStepper.
 #: initialize`, from the static solutions u_st for the loads shifted by multiples of h = v·dt:
 #: ``backward`` (3 u_st(x) − 4 u_st(x − h) + u_st(x − 2h)) / (2 dt), the velocity the state
@@ -307,8 +314,7 @@ class Prediction:
         return self.r0 + (self.S @ np.asarray(F, float).ravel()).reshape(self.r0.shape)
 
     def rail(self, F: np.ndarray) -> dict[str, np.ndarray]:
-        r = self.rail_vector(F)
-        return {k: r[i] for i, k in enumerate(RAIL_KEYS)}
+        return rail_dict(self.rail_vector(F))
 
 
 class TrackBridgeStepper:
@@ -808,8 +814,7 @@ class TrackBridgeStepper:
         F[..., 1] = np.reshape(Fy, (self.n_wheelsets, 2))
         self.finish(p, F)
         assert self._pending is not None
-        r = self._pending[2].copy()           # (finish computed it; the state keeps its own)
-        return {k: r[i] for i, k in enumerate(RAIL_KEYS)}
+        return rail_dict(self._pending[2].copy())   # finish computed it; the state keeps its own
 
     def commit(self) -> None:
         """Accept the pending step."""
@@ -883,7 +888,7 @@ class TrackBridgeStepper:
     # ------------------------------------------------------------------ outputs
     def rail_outputs(self) -> dict[str, np.ndarray]:
         """Rail outputs (RAIL_KEYS, arrays (nw, 2)) at the committed state."""
-        return {k: self._rail[i].copy() for i, k in enumerate(RAIL_KEYS)}
+        return rail_dict(self._rail.copy())
 
     def channels(self) -> list[tuple[str, str, str]]:
         """(name, unit, description) of every monitor."""
