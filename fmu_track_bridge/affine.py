@@ -229,7 +229,6 @@ class AffineTrack:
         m = tb.step_index
         tm = m * self.dt
         F = np.asarray(F, float)
-        self.x_ref = (np.asarray(x, float).copy(), float(t_force))
         if abs(t_force - tm) <= self.tol_t:                   # late (Jacobi, GS track first)
             if not np.array_equal(F, self.F_assumed):
                 if self.last is None:                          # t = 0: the static state
@@ -251,6 +250,7 @@ class AffineTrack:
                 f"the vehicle's forces are of t = {t_force:.9g} s, but the track–bridge is "
                 f"at t = {tm:.9g} s: the affine coupling takes the forces of the track's "
                 f"time (late) or of the end of the step (fresh), not of t = {t_force:.9g} s")
+        self.x_ref = (np.asarray(x, float).copy(), float(t_force))
         p1 = tb.predict(self.dt, self.xpos(m + 1))
         tb.finish(p1, F_step)
         tb.commit()

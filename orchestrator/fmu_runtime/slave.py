@@ -460,8 +460,10 @@ class CoSimSlave(Fmi2Slave):
         self.partials.invalidate(stepped=False)
         snapshot = self.model_state() if k > 1 else None
         new = self._inputs
+        stepped = False
         try:
             out = self.macro_step(k, dt, new, self._prev)
+            stepped = True
             self._out_new[:] = self._out_buf          # (a slave may return only some ports)
             self._set_outputs(out, self._outputs_new)
             if not np.isfinite(self._out_checked).all():
@@ -470,10 +472,17 @@ class CoSimSlave(Fmi2Slave):
                 raise FmuError(f"output {bad} is not finite at t = "
                                f"{(self._n + k) * dt:.9g} s (diverged)")
         except Exception as exc:      # noqa: BLE001
+            where = _message(f"doStep(t = {t:.9g} s, H = {h:.9g} s)", exc)
             if snapshot is not None:
                 self.set_model_state(snapshot)
-            self._report(_message(f"doStep(t = {t:.9g} s, H = {h:.9g} s)", exc)
-                         + "; the FMU stays at t = " + f"{now:.9g} s")
+            elif stepped:
+                # the model made its one step (its outputs were refused): without a snapshot
+                # it is past t, so no further step may start from it (FMI 2.0 §2.1.3)
+                self._fail(f"{where}; the model has made the step, so this FMU refuses "
+                           f"further steps until a state saved at or before t = {now:.9g} s "
+                           "is restored (fmi2SetFMUstate) or it is reset (fmi2Reset)")
+                return False
+            self._report(where + "; the FMU stays at t = " + f"{now:.9g} s")
             return False
         self._out_buf[:] = self._out_new
         self._monitors = None       # computed when read: the sweeps of an iteration need none
@@ -711,7 +720,10 @@ class CoSimSlave(Fmi2Slave):
                    prev: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """One communication step of k internal steps: the inputs ``new`` (end of the step)
         interpolated linearly from ``prev`` (its start) over the substeps; returns the
-        outputs. A slave overrides it for another coupling."""
+        outputs. A slave overrides it for another coupling. It raises before it changes the
+        model's committed state: for k = 1 (no snapshot) the FMU then stays at t; outputs
+        refused after it returned leave the model past t, and the FMU refuses to step until
+        a state is restored."""
         out: dict[str, np.ndarray] = {}
         for j in range(1, k + 1):
             if k == 1:

@@ -100,14 +100,20 @@ def test_staged_bundle_runs_like_the_source_tree(tmp_path: Path, infos: dict) ->
 def test_a_non_finite_output_fails_the_step_and_keeps_the_outputs(tmp_path: Path,
                                                                    infos: dict) -> None:
     """doStep refuses a step whose model output is NaN, naming the output, and the FMU's
-    outputs stay those of the step before (none of the failed step's values is kept); a
-    model that returns only some ports leaves the others as they were."""
+    outputs stay those of the step before (none of the failed step's values is kept). The
+    model made that step (H = dt: no snapshot), so the FMU refuses to step again until a
+    state saved before is restored (FMI 2.0 §2.1.3); from it the same step gives the same
+    forces as a run without the failure (the reference: a second instance). A model that
+    returns only some ports leaves the others as they were."""
     from fmu_vehicle.slave import Vehicle
 
     s = Vehicle(instance_name="v", resources=_resources(tmp_path, infos["Vehicle"]))
+    ref = Vehicle(instance_name="r", resources=_resources(tmp_path / "r", infos["Vehicle"]))
     _drive(s, 1, VEHICLE_OUT)
-    outputs = [ref for ref, v in s.vars.items() if v.causality.name == "output"]
+    _drive(ref, 1, VEHICLE_OUT)
+    outputs = [ref_ for ref_, v in s.vars.items() if v.causality.name == "output"]
     before = s.get_real(outputs)
+    saved = s._get_fmu_state()
     real, reports = s.macro_step, []
     s._report = lambda message, **_: reports.append(message)
 
@@ -120,8 +126,17 @@ def test_a_non_finite_output_fails_the_step_and_keeps_the_outputs(tmp_path: Path
     s.macro_step = nan_fz
     assert not s.do_step(5e-4, 5e-4)
     assert "output Fz is not finite" in reports[-1]
+    assert "refuses further steps until a state saved at or before t = 0.0005 s is " \
+        "restored" in reports[-1]
     np.testing.assert_array_equal(s.get_real(outputs), before)
+    s.macro_step = real
+    assert not s.do_step(5e-4, 5e-4)                   # the model is past t: refused
+    assert reports[-1].startswith("doStep refused: ")
+    s._set_fmu_state(saved)
+    assert s.do_step(5e-4, 5e-4) and ref.do_step(5e-4, 5e-4)
+    np.testing.assert_array_equal(s.get_real(outputs), ref.get_real(outputs))
 
+    s._set_fmu_state(saved)
     s.macro_step = lambda *args: {"Fy": np.zeros_like(real(*args)["Fy"])}
     assert s.do_step(5e-4, 5e-4)
     vr = {v.name: ref for ref, v in s.vars.items()}
