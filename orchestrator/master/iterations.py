@@ -20,6 +20,7 @@ import math
 from typing import Any, ClassVar, Protocol
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .options import Option
 
@@ -169,19 +170,23 @@ class InterfaceJacobianNewton(Iteration):
     def solve(self, ctx: StepContext, x: np.ndarray) -> Outcome:
         y, g, s, res = ctx.sweep(x, restore=False)
         k, A, res_prev = 1, None, math.inf
-        eye = np.eye(x.size)
         fixed = np.zeros(x.size, dtype=bool)
+        lu = piv = None
         while res > ctx.tol and k < ctx.max_iter:
             if A is None or res > self.refresh * res_prev:
                 JG = ctx.interface_jacobian()
                 if not np.isfinite(JG).all():
                     raise ctx.diverged("an FMU's partial-derivative outputs are not finite")
-                A = eye - JG
+                A = np.eye(x.size) - JG
                 fixed = np.logical_not(JG.any(axis=1))  # G_i independent of x: x_i = G_i
+                # LU once per Jacobian: the sweeps that keep it reuse the factors
+                lu, piv, info = lapack.dgetrf(A)
+                if info != 0:                    # exactly singular: least squares instead
+                    lu = piv = None
             res_prev = res
-            try:
-                dx = np.linalg.solve(A, g - x)
-            except np.linalg.LinAlgError:
+            if lu is not None:
+                dx = lapack.dgetrs(lu, piv, g - x)[0]
+            else:
                 dx = np.linalg.lstsq(A, g - x, rcond=None)[0]
             # exactly, not x_i + (G_i − x_i) rounded: an FMU that caches work by its inputs
             # (the track's prediction at the contact positions) then sees the same value

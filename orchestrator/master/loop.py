@@ -163,6 +163,14 @@ class Loop:
         self.x_pos = np.full(len(plan.sources), -1, dtype=int)
         self.x_pos[self.it_src] = np.arange(self.it_src.size)
         self.it_names = [plan.sources[i] for i in self.it_src]
+        # per FMU with inputs, what a sweep feeds it: the sources of its inputs in y, and
+        # which of its inputs take an iterate instead (their positions, the iterates' index)
+        self._feeds: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        for n in order:
+            idx = plan.in_conn[n]
+            if idx.size:
+                src, back = plan.conn_src[idx], np.flatnonzero(self.backward[idx])
+                self._feeds[n] = (src, back, self.x_pos[src[back]])
         self.groups_it = [master.groups[i] for i in self.it_src]
         self._scales: GroupScales | None = None
         self.history: deque[np.ndarray] = deque(maxlen=3)
@@ -260,12 +268,11 @@ class Loop:
         plan, H = self.plan, self.m.H
         y = np.full(len(plan.sources), np.nan)
         for n in self.order:
-            idx = plan.in_conn[n]
-            if idx.size:
-                src = plan.conn_src[idx]
-                back = self.backward[idx]
+            feed = self._feeds.get(n)
+            if feed is not None:
+                src, back, xi = feed
                 u = y[src]
-                u[back] = x[self.x_pos[src[back]]]
+                u[back] = x[xi]
                 self.slaves[n].set_real_vr(plan.in_vrs[n], u)
             self.slaves[n].do_step(t, H)
             if plan.src_vrs[n]:
