@@ -160,15 +160,18 @@ class TrackBridge(CoSimSlave):
             F = np.stack([self._inputs["Fz"], self._inputs["Fy"]], axis=-1)
             rail = self.affine.start(self._inputs["x"], F, sensitivity=True)
             self._set_outputs(self._with_model(self._rail(rail)))
-            self._monitors = dict(self.model_monitors())
+            self._monitors = self._monitor_vector_now()
         elif self.params.sections()["track"]["type"] == "slab":
             self._warn(RAIL_WARNING)
 
     def model_monitors(self) -> dict[str, float]:
+        return dict(zip(self.monitor_names(self.model), self.model_monitor_vector().tolist()))
+
+    def model_monitor_vector(self) -> np.ndarray:
         at = getattr(self, "affine", None)
         if self._affine() and at is not None and self._mode == "step":
-            return dict(zip([c[0] for c in self.model.channels()], at.monitors.tolist()))
-        return self.model_monitors_of(self.model)
+            return at.monitors.copy()
+        return self.model.monitor_vector()
 
     def model_state(self) -> Any:
         at = getattr(self, "affine", None)

@@ -190,3 +190,7 @@ class Vehicle(CoSimSlave):
 
     def model_monitors_of(self, model: Any) -> dict[str, float]:
         return model.monitors()
+
+    def model_monitor_vector(self) -> np.ndarray:
+        vector = getattr(self.model, "monitor_vector", None)   # the multibody model's
+        return vector() if vector is not None else super().model_monitor_vector()

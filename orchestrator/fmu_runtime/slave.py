@@ -96,7 +96,8 @@ class CoSimSlave(Fmi2Slave):
       inputs ``{port key: array}`` (time 0);
     * ``step(dt, inputs)`` → outputs after one committed model step of ``dt`` with the
       end-of-step inputs;
-    * ``model_monitors_of(model)`` → ``{channel: value}`` at the committed state;
+    * ``model_monitors_of(model)`` → ``{channel: value}`` at the committed state (a slave
+      whose model gives the values as one array overrides :meth:`model_monitor_vector`);
     * ``model_state()`` / ``set_model_state(s)`` → the model's complete state.
     """
 
@@ -156,7 +157,8 @@ class CoSimSlave(Fmi2Slave):
         self._out_new, self._outputs_new = _port_views(self.out_ports, nw)   # a step's, checked
         self._out_checked = self._out_new[:_port_size(self.OUTPUTS, nw)]     # before kept
         self._monitor_names = [m[0] for m in self.info["monitors"]]
-        self._monitors: dict[str, float] | None = {}    # None: not computed since doStep
+        # the monitors in _monitor_names order; None: not computed since the last doStep
+        self._monitors: np.ndarray | None = self._no_monitors()
         self.model: Any = None
         self._model_params: tuple | None = None
         self._mode = "instantiated"
@@ -211,14 +213,17 @@ class CoSimSlave(Fmi2Slave):
         taken = set(self.vars_by_name())
         self._monitor_channels: list[str] = []
         self._monitor_array: tuple[Any, np.ndarray] = (None, np.zeros(0))
-        for channel, unit, desc in self.info["monitors"]:
+        take = []                   # their positions among all monitors
+        for i, (channel, unit, desc) in enumerate(self.info["monitors"]):
             name = fmi_name(channel)
             if name in taken:       # e.g. wheel forces: the interface output is the monitor
                 continue
             taken.add(name)
-            vr = self._add(self._output(name, desc, self._monitor_getter(channel)), unit)
+            vr = self._add(self._output(name, desc, self._monitor_getter(i)), unit)
             self.fast.outputs[vr] = (MONITORS, len(self._monitor_channels))
             self._monitor_channels.append(channel)
+            take.append(i)
+        self._monitor_take = np.array(take, dtype=np.int64)
         outs, ins = self.partial_keys() if self.info.get("partials", False) else ((), ())
         self.partials = PartialOutputs(outs, ins, self.OUTPUTS, self.INPUTS,
                                        self.partial_pairs(), nw)
@@ -284,8 +289,8 @@ class CoSimSlave(Fmi2Slave):
     def _port_getter(self, key: str, idx: tuple[int, ...]) -> Callable[[], float]:
         return lambda: float(self._outputs[key][idx])
 
-    def _monitor_getter(self, channel: str) -> Callable[[], float]:
-        return lambda: self._monitor_dict().get(channel, math.nan)
+    def _monitor_getter(self, i: int) -> Callable[[], float]:
+        return lambda: float(self._monitor_values()[i])
 
     def _partial_getter(self, k: int) -> Callable[[], float]:
         return lambda: float(self._partial_values()[k])
@@ -374,7 +379,7 @@ class CoSimSlave(Fmi2Slave):
         self._check_inputs("initialization")
         out = self.static({k: v.copy() for k, v in self._inputs.items()})
         self._set_outputs(out)
-        self._monitors = dict(self.model_monitors())
+        self._monitors = self._monitor_vector_now()
         self._dirty = False
 
     def _set_outputs(self, out: dict[str, np.ndarray],
@@ -384,7 +389,10 @@ class CoSimSlave(Fmi2Slave):
         views = self._outputs if views is None else views
         for key, a in out.items():
             view = views[key]
-            view[...] = np.reshape(np.asarray(a, float), view.shape)
+            if getattr(a, "shape", None) == view.shape:
+                view[...] = a                       # (the usual case: no reshape needed)
+            else:
+                view[...] = np.reshape(np.asarray(a, float), view.shape)
 
     def _check_inputs(self, where: str) -> None:
         if np.isfinite(self._in_checked).all():
@@ -497,7 +505,7 @@ class CoSimSlave(Fmi2Slave):
                 self._refresh()
             except Exception as exc:      # noqa: BLE001
                 self._out_buf[:] = np.nan
-                self._monitors = {}
+                self._monitors = self._no_monitors()
                 self._report(_message("initialization", exc), once=True)
         plan = self.fast.read_plan(vrs)
         if plan is not None:
@@ -548,24 +556,36 @@ class CoSimSlave(Fmi2Slave):
             if kind == PORTS:
                 values = self._out_buf
             elif kind == MONITORS:
-                mon = self._monitor_dict()
+                mon = self._monitor_values()
                 if self._monitor_array[0] is not mon:   # once per state, not per read
-                    self._monitor_array = (mon, np.array(
-                        [mon.get(c, math.nan) for c in self._monitor_channels]))
+                    self._monitor_array = (mon, mon[self._monitor_take])
                 values = self._monitor_array[1]
             else:
                 values = self._partial_values()
             out[where] = values[pos]
         return out
 
-    def _monitor_dict(self) -> dict[str, float]:
-        """The monitors at the current state (computed on first read after a doStep)."""
+    def _no_monitors(self) -> np.ndarray:
+        """The monitors when the model gives none (no model yet, or it failed): NaN."""
+        return np.full(len(self._monitor_names), math.nan)
+
+    def _monitor_vector_now(self) -> np.ndarray:
+        """The model's monitors now, checked: one float per channel of ``build.json``."""
+        values = np.array(self.model_monitor_vector(), dtype=float)
+        if values.shape != (len(self._monitor_names),):
+            raise FmuError(f"the model gives {values.size} monitor values, the FMU has "
+                           f"{len(self._monitor_names)} monitor channels")
+        return values
+
+    def _monitor_values(self) -> np.ndarray:
+        """The monitors at the current state, in ``build.json`` order (computed on first
+        read after a doStep)."""
         if self._monitors is None:
             try:
-                self._monitors = dict(self.model_monitors())
+                self._monitors = self._monitor_vector_now()
             except Exception as exc:  # noqa: BLE001
                 self._report(_message("monitors", exc), once=True)
-                self._monitors = {}
+                self._monitors = self._no_monitors()
         return self._monitors
 
     def _get_other(self, vrs: list[int], cls: type[ScalarVariable], cast: Callable,
@@ -634,7 +654,7 @@ class CoSimSlave(Fmi2Slave):
                 "n": self._n, "dt": self._dt, "mode": self._mode,
                 "inputs": self._in_buf.copy(), "prev": self._prev_buf.copy(),
                 "outputs": self._out_buf.copy(),
-                "monitors": None if self._monitors is None else dict(self._monitors),
+                "monitors": None if self._monitors is None else self._monitors.copy(),
                 "model": self.model_state(),
             }
         except Exception as exc:      # noqa: BLE001
@@ -663,7 +683,12 @@ class CoSimSlave(Fmi2Slave):
                                    f"{buf.size}")
                 buf[:] = values             # in place: input setters hold views of it
             mon = state["monitors"]
-            self._monitors = None if mon is None else dict(mon)
+            if mon is not None:
+                mon = np.array(mon, dtype=float)
+                if mon.shape != (len(self._monitor_names),):
+                    raise FmuError(f"the state has {mon.size} monitor values, this FMU "
+                                   f"{len(self._monitor_names)}")
+            self._monitors = mon
             self._n = int(state["n"])
             self._dt = float(state["dt"])
             self._dirty = False
@@ -749,6 +774,12 @@ class CoSimSlave(Fmi2Slave):
 
     def model_monitors(self) -> dict[str, float]:
         return self.model_monitors_of(self.model)
+
+    def model_monitor_vector(self) -> np.ndarray:
+        """The monitors at the committed state in ``build.json``'s channel order (default:
+        from :meth:`model_monitors`; NaN for a channel it lacks)."""
+        d = self.model_monitors()
+        return np.array([d.get(c, math.nan) for c in self._monitor_names], dtype=float)
 
     def model_monitors_of(self, model: Any) -> dict[str, float]:
         raise NotImplementedError
