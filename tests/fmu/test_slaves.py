@@ -142,3 +142,37 @@ def test_a_non_finite_output_fails_the_step_and_keeps_the_outputs(tmp_path: Path
     vr = {v.name: ref for ref, v in s.vars.items()}
     fz, fy = s.get_real([vr["wheelset[2].left.Fz"], vr["wheelset[2].left.Fy"]])
     assert fz == before[outputs.index(vr["wheelset[2].left.Fz"])] and fy == 0.0
+
+
+@pytest.mark.parametrize("kind", ["Vehicle", "TrackBridge"])
+def test_monitor_outputs_are_the_models_channels(tmp_path: Path, infos: dict,
+                                                 kind: str) -> None:
+    """Every monitor output, read one by one and in one block by value reference, is the
+    model's own value of that channel (its ``monitors()`` dict, by name): the runtime's
+    array of the monitors keeps build.json's channel order. A model that gives the wrong
+    number of monitor values is reported and reads NaN."""
+    from fmu_track_bridge.slave import TrackBridge
+    from fmu_vehicle.slave import Vehicle
+    from orchestrator.fmu_runtime.naming import fmi_name
+
+    cls = {"Vehicle": Vehicle, "TrackBridge": TrackBridge}[kind]
+    s = cls(instance_name="m", resources=_resources(tmp_path, infos[kind]))
+    _drive(s, 3, [])
+    vr = {v.name: ref for ref, v in s.vars.items()}
+    own = s.model.monitors()
+    ports = {n for p in s.OUTPUTS for n, _ in p.names(s.n_wheelsets)}   # interface outputs
+    names = [c for c, _, _ in infos[kind]["monitors"] if fmi_name(c) not in ports]
+    refs = [vr[fmi_name(c)] for c in names]
+    assert len(names) >= 4 and any(own[c] != 0.0 for c in names)
+    block = s.get_real(refs)
+    single = [s.get_real([r])[0] for r in refs]
+    for c, b, one in zip(names, block, single):
+        assert b == one == own[c], c
+
+    reports: list[str] = []
+    s._report = lambda message, **_: reports.append(message)
+    s.model_monitor_vector = lambda: np.zeros(2)
+    assert s.do_step(3 * 5e-4, 5e-4)
+    assert np.isnan(s.get_real([refs[-1]])[0])
+    assert f"the model gives 2 monitor values, the FMU has {len(infos[kind]['monitors'])}" \
+        in reports[-1]
