@@ -115,11 +115,10 @@ class SparseColumns:
         lie beyond the decay length: below the cut)."""
         out = SparseColumns(capacity)
         cols_old = np.asarray(cols_old, dtype=np.int64)
-        if cols_old.size:
-            j, pos, vals = self.entries(cols_old)
-            where = new_pos[old_dofs[pos]]
-            keep = (where >= 0) & (vals != 0.0)        # the gap zeros are rebuilt
-            out._store(0, *_segments(j[keep], where[keep], vals[keep], cols_old.size))
+        if cols_old.size:                               # (the gap zeros are rebuilt)
+            out._store(0, *kernels.remap_segments(self.cseg, self.start, self.length,
+                                                  self.off, self.val, cols_old, old_dofs,
+                                                  new_pos, GAP))
         return out
 
     def add_to(self, u: np.ndarray, cols: np.ndarray, weights: np.ndarray) -> None:

@@ -199,7 +199,102 @@ def sparsify_reference(Y: np.ndarray, cut: float) -> tuple[np.ndarray, np.ndarra
     return np.bincount(cols, minlength=Y.shape[1]), rows, Y[rows, cols]
 
 
+def remap_segments_reference(cseg: np.ndarray, start: np.ndarray, length: np.ndarray,
+                             off: np.ndarray, val: np.ndarray, cols: np.ndarray,
+                             old_dofs: np.ndarray, new_pos: np.ndarray, gap: int
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The columns ``cols`` of a segment store (as :func:`scatter_segments_reference`) in a
+    new numbering of the positions: position p becomes ``new_pos[old_dofs[p]]`` (−1:
+    dropped); stored zeros are dropped too. Returns the new store of columns 0, 1, … as
+    ``(segments per column, segment starts (int32), lengths (int32), values)``: runs of
+    entries of one column whose positions differ by at most ``gap`` form one segment, the
+    positions between them hold zeros (:func:`fmu_track_bridge.columns._segments`). The
+    new positions must ascend with the old ones (both numberings sorted by global DOF)."""
+    cols = np.asarray(cols, dtype=np.int64)
+    empty = (np.zeros(cols.size, dtype=np.int64), np.zeros(0, dtype=np.int32),
+             np.zeros(0, dtype=np.int32), np.zeros(0))
+    if not cols.size:
+        return empty
+    nseg = cseg[cols + 1] - cseg[cols]
+    seg = index_ranges(cseg[cols], nseg)
+    n = length[seg].astype(np.int64)
+    k = index_ranges(np.zeros(seg.size, dtype=np.int64), n)
+    pos = np.repeat(start[seg].astype(np.int64), n) + k
+    vals = val[np.repeat(off[seg], n) + k]
+    j = np.repeat(np.repeat(np.arange(cols.size), nseg), n)
+    where = new_pos[old_dofs[pos]]
+    keep = (where >= 0) & (vals != 0.0)
+    j, rows, vals = j[keep], where[keep], vals[keep]
+    if not rows.size:
+        return empty
+    new = np.ones(rows.size, dtype=bool)
+    new[1:] = (j[1:] != j[:-1]) | (rows[1:] - rows[:-1] > gap)
+    first = np.flatnonzero(new)
+    last = np.append(first[1:] - 1, rows.size - 1)
+    s0 = rows[first]
+    seg_len = rows[last] - s0 + 1
+    offset = np.concatenate([[0], np.cumsum(seg_len)[:-1]])
+    of_entry = np.cumsum(new) - 1
+    dense = np.zeros(int(seg_len.sum()))
+    dense[offset[of_entry] + rows - s0[of_entry]] = vals
+    counts = np.bincount(j[first], minlength=cols.size)
+    return counts, s0.astype(np.int32), seg_len.astype(np.int32), dense
+
+
 if COMPILED:
+    @njit(cache=True)
+    def _remap_segments(cseg, start, length, off, val, cols, old_dofs, new_pos,
+                        gap):                                   # pragma: no cover
+        # pass 1: the kept entries (column index, new position, value), in store order
+        total = 0
+        for k in range(cols.size):
+            c = cols[k]
+            for s in range(cseg[c], cseg[c + 1]):
+                total += length[s]
+        jj = np.empty(total, dtype=np.int64)
+        ww = np.empty(total, dtype=np.int64)
+        vv = np.empty(total)
+        m = 0
+        for k in range(cols.size):
+            c = cols[k]
+            for s in range(cseg[c], cseg[c + 1]):
+                a = start[s]
+                o = off[s]
+                for i in range(length[s]):
+                    x = val[o + i]
+                    if x != 0.0:
+                        w = new_pos[old_dofs[a + i]]
+                        if w >= 0:
+                            jj[m] = k
+                            ww[m] = w
+                            vv[m] = x
+                            m += 1
+        # pass 2: segment sizes; pass 3: the segments and their values
+        n_seg = 0
+        n_val = 0
+        for e in range(m):
+            if e == 0 or jj[e] != jj[e - 1] or ww[e] - ww[e - 1] > gap:
+                n_seg += 1
+                n_val += 1
+            else:
+                n_val += ww[e] - ww[e - 1]
+        counts = np.zeros(cols.size, dtype=np.int64)
+        s0 = np.empty(n_seg, dtype=np.int32)
+        seg_len = np.empty(n_seg, dtype=np.int32)
+        dense = np.zeros(n_val)
+        q = -1
+        base = 0
+        for e in range(m):
+            if e == 0 or jj[e] != jj[e - 1] or ww[e] - ww[e - 1] > gap:
+                if q >= 0:
+                    base += seg_len[q]
+                q += 1
+                s0[q] = ww[e]
+                counts[jj[e]] += 1
+            seg_len[q] = ww[e] - s0[q] + 1
+            dense[base + ww[e] - s0[q]] = vv[e]
+        return counts, s0, seg_len, dense
+
     @njit(cache=True)
     def _scatter(u, cseg, start, length, off, val, slots, w):   # pragma: no cover
         for k in range(slots.size):
@@ -429,6 +524,13 @@ if COMPILED:
                    ) -> np.ndarray:
         return _gather_dot(X, rows, cols, f)
 
+    def remap_segments(cseg: np.ndarray, start: np.ndarray, length: np.ndarray,
+                       off: np.ndarray, val: np.ndarray, cols: np.ndarray,
+                       old_dofs: np.ndarray, new_pos: np.ndarray, gap: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return _remap_segments(cseg, start, length, off, val,
+                               np.asarray(cols, dtype=np.int64), old_dofs, new_pos, gap)
+
     def scatter_segments(u: np.ndarray, cseg: np.ndarray, start: np.ndarray,
                          length: np.ndarray, off: np.ndarray, val: np.ndarray,
                          slots: np.ndarray, w: np.ndarray) -> None:
@@ -446,6 +548,7 @@ if COMPILED:
         return _history(u, v, a, *c)
 else:                                               # pragma: no cover
     scatter_segments = scatter_segments_reference
+    remap_segments = remap_segments_reference
     newmark_velocity_acceleration = newmark_velocity_acceleration_reference
     history_terms = history_terms_reference
     gather_dot = gather_dot_reference

@@ -166,24 +166,23 @@ class Window:
             near.append((min(self.lo, prev.lo), max(self.lo, prev.lo)))
         if self.hi != prev.hi:
             near.append((min(self.hi, prev.hi), max(self.hi, prev.hi)))
-        keep = []
-        for k_old, j in prev.cols.items():
-            g = prev.dofs[k_old]
-            xg = dof_x[g]
-            k = self.pos[g]
-            if k < 0 or np.isnan(xg):
-                continue
-            if all(xg < a - reach or xg > b + reach for a, b in near):
-                keep.append((k, j))
-        if not keep:
+        k_old = np.fromiter(prev.cols.keys(), dtype=np.int64, count=len(prev.cols))
+        j_old = np.fromiter(prev.cols.values(), dtype=np.int64, count=len(prev.cols))
+        g = prev.dofs[k_old]
+        xg = dof_x[g]
+        k_new = self.pos[g]
+        ok = (k_new >= 0) & ~np.isnan(xg)
+        for a, b in near:
+            ok &= (xg < a - reach) | (xg > b + reach)
+        k_new, cols_old = k_new[ok], j_old[ok]
+        n_keep = int(k_new.size)
+        if not n_keep:
             return 0
-        cols_old = np.array([j for _, j in keep])
-        width = max(64, 2 * len(keep))
+        width = max(64, 2 * n_keep)
 
         def take(old: np.ndarray) -> np.ndarray:
             new = np.zeros((self.rows.size, width))
-            new[i_new[:, None], np.arange(len(keep))[None, :]] = old[i_old[:, None],
-                                                                     cols_old[None, :]]
+            new[i_new, :n_keep] = np.take(old, cols_old, axis=1)[i_old]
             return new
 
         self.X = take(prev.X)
@@ -192,11 +191,11 @@ class Window:
         self.sparse = prev.sparse.inherited(cols_old, prev.dofs, self.pos, width)
         if self.sparse_Z is not None and prev.sparse_Z is not None:
             self.sparse_Z = prev.sparse_Z.inherited(cols_old, prev.dofs, self.pos, width)
-        self.cols = {k: n for n, (k, _) in enumerate(keep)}
+        self.cols = dict(zip(k_new.tolist(), range(n_keep)))
         self.col_of[:] = -1
-        self.col_of[[k for k, _ in keep]] = np.arange(len(keep))
-        self.n_columns = len(keep)
-        return len(keep)
+        self.col_of[k_new] = np.arange(n_keep)
+        self.n_columns = n_keep
+        return n_keep
 
     def static_factor(self):
         if self._static is None:

@@ -71,6 +71,43 @@ def test_scatter_and_newmark_kernels_equal_their_references():
         np.testing.assert_array_equal(g, r)
 
 
+def test_remap_segments_equals_its_reference_and_the_columns_it_keeps():
+    """A window's sparse columns carried into a new window (``SparseColumns.inherited``):
+    compiled against reference bit for bit, and both against the definition, the dense
+    columns re-indexed. Old window: every other global DOF of 0…1 199 (positions 0…599); new
+    window: global DOFs 300…1 499 (so old positions below 150 fall outside); kept columns
+    5, 2, 2, 11 (a repeated one too)."""
+    rng = np.random.default_rng(11)
+    n_old, k = 600, 16
+    Y = rng.normal(size=(n_old, k)) * (rng.random((n_old, k)) < 0.3)
+    Y[:, 4] = 0.0                                         # a column with no entry
+    store = SparseColumns()
+    store.append(Y, 0, k)
+    old_dofs = 2 * np.arange(n_old)
+    new_dofs = np.arange(300, 1500)
+    new_pos = np.full(2000, -1, dtype=np.int64)
+    new_pos[new_dofs] = np.arange(new_dofs.size)
+    cols = np.array([5, 2, 2, 11, 4])
+    args = (store.cseg, store.start, store.length, store.off, store.val, cols, old_dofs,
+            new_pos, 8)
+    got = kernels.remap_segments(*args)
+    want = kernels.remap_segments_reference(*args)
+    for g, r in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, r)
+        assert g.dtype == r.dtype
+    moved = SparseColumns()
+    moved._store(0, *got)
+    for j, c in enumerate(cols):
+        _, pos, vals = moved.entries(np.array([j]))
+        dense = np.zeros(new_dofs.size)
+        dense[pos] = vals
+        want_col = np.zeros(new_dofs.size)
+        inside = new_pos[old_dofs] >= 0
+        want_col[new_pos[old_dofs[inside]]] = Y[inside, c]
+        np.testing.assert_array_equal(dense, want_col)
+    assert got[0][-1] == 0 and got[0].size == cols.size
+
+
 def _s_definition(X, rr, cols, W, LW, L):
     """S[(k, c), (d, F)] = Σ_f L[k, f] Σ_r W[c, f, r] Σ_p X[rr[c, r], cols[d, p]] LW[d, F, p]
     written out with one einsum, straight from the columns X."""
