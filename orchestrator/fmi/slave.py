@@ -44,6 +44,7 @@ which at exit frees the instances still alive and then finalizes each pythonfmu 
 from __future__ import annotations
 
 import ctypes
+import functools
 import itertools
 import shutil
 import weakref
@@ -162,6 +163,17 @@ def _convert(kind: str, x: Any) -> Any:
         raise ValueError("a NUL character would end the C string there")
     x.encode("utf-8")                        # UnicodeEncodeError (a ValueError) if not text
     return x
+
+
+@functools.lru_cache(maxsize=64)
+def _double_array(n: int) -> Any:
+    return ctypes.c_double * n
+
+
+def _doubles(a: np.ndarray) -> Any:
+    """A ctypes view (no copy) of the contiguous, writable float64 array ``a``, for an
+    ``fmi2Real*`` argument: 1 µs instead of the 4–5 µs of ``a.ctypes.data_as``."""
+    return _double_array(a.size).from_buffer(a)
 
 
 def _free_live() -> None:
@@ -328,8 +340,10 @@ class Slave:
         if len(vrs) > 32:   # a block (coupled inputs): reuse its reference array
             refs = self._refs(vrs)
             vals = np.ascontiguousarray(values, dtype=float)
+            if not vals.flags.writeable:         # (ctypes views writable buffers only)
+                vals = vals.copy()
             self._call("fmi2SetReal", self._fmu.fmi2SetReal, self._fmu.component, refs,
-                       len(vrs), vals.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+                       len(vrs), _doubles(vals))
             return
         self._call("fmi2SetReal", self._fmu.setReal, list(vrs), [float(x) for x in values])
 
@@ -359,7 +373,7 @@ class Slave:
             refs = self._refs(vrs)
             out = np.empty(len(vrs))
             self._call("fmi2GetReal", self._fmu.fmi2GetReal, self._fmu.component, refs,
-                       len(vrs), out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+                       len(vrs), _doubles(out))
             return out
         return np.array(self._call("fmi2GetReal", self._fmu.getReal, list(vrs)), dtype=float)
 
