@@ -460,11 +460,12 @@ class CoSimSlave(Fmi2Slave):
             self._report(f"doStep: currentCommunicationPoint = {t:.12g} s but the FMU is at "
                          f"t = {now:.12g} s (restore a state with fmi2SetFMUstate to go back)")
             return False
-        try:
-            self._check_inputs(f"doStep(t = {t:.9g} s)")
-        except FmuError as exc:
-            self._report(str(exc))
-            return False
+        if not np.isfinite(self._in_checked).all():      # (the message only when needed)
+            try:
+                self._check_inputs(f"doStep(t = {t:.9g} s)")
+            except FmuError as exc:
+                self._report(str(exc))
+                return False
         self.partials.invalidate(stepped=False)
         snapshot = self.model_state() if k > 1 else None
         new = self._inputs
