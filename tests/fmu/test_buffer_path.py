@@ -105,3 +105,18 @@ def test_after_fmi2Reset_blocks_come_from_the_new_slave(fmus):
         fresh = s.get_real(outs)
         np.testing.assert_array_equal(fresh, _one_by_one(s, outs))
         assert not np.array_equal(fresh, stepped, equal_nan=True)
+
+
+def test_host_block_write_of_a_read_only_array(fmus):
+    """The host's block setReal (more than 32 values, a ctypes view of the array) takes a
+    read-only array too (it is copied first): the 40 rail inputs of the vehicle read back
+    as written, bit for bit."""
+    with opened(fmus["Vehicle"], "v") as s:
+        ins = [n for n in s.names("input") if ".rail_" in n]
+        assert len(ins) > 32
+        vrs = [s.vr(n) for n in ins]
+        u = 1e-4 * np.arange(1, len(ins) + 1)
+        u.flags.writeable = False
+        s.set_real_vr(vrs, u)
+        np.testing.assert_array_equal(_one_by_one(s, ins), u)
+        np.testing.assert_array_equal(s.get_real_vr(vrs), u)       # the block read too
