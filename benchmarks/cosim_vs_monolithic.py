@@ -77,13 +77,28 @@ def _cosim(args: argparse.Namespace, ov: list[str], scheme: str, H: float, out: 
             "errors": metrics, "error_growth": growth[0]}
 
 
+#: the model classes inside the FMUs and their calls that :class:`Breakdown` times as physics
+MODEL_CALLS = {
+    "fmu_track_bridge.stepping": ("TrackBridgeStepper", (
+        "trial_step", "commit", "get_state", "set_state", "monitor_vector", "last_compliance",
+        "rail_outputs")),
+    "fmu_vehicle.model": ("VehicleModel", (
+        "trial_step", "commit", "get_state", "set_state", "monitor_vector", "last_jacobian",
+        "wheel_forces", "contact_x")),
+}
+
+
 class Breakdown:
     """Where the time of a paired co-simulation step goes: timers around the master's FMU
     calls (:class:`orchestrator.fmi.Slave`) and around its interface Jacobian and recording
     (:class:`orchestrator.master.loop.Loop`), installed for one run. A call counts in the
     part of the outermost timed call it is made in (the partial derivatives read for the
     Jacobian count there, not as getReal); the monolithic steps made inside the recording
-    callback are left out. Steps 2… are timed (the first includes one-time work)."""
+    callback are left out. Steps 2… are timed (the first includes one-time work).
+
+    Beside the parts, the time spent inside the models' own calls (:data:`MODEL_CALLS`) of
+    the FMUs' copies of the model code: the physics of the step; the rest of the step is
+    the FMI layer, the FMU runtime and the master."""
 
     def __init__(self) -> None:
         from orchestrator.fmi import Slave
@@ -103,6 +118,8 @@ class Breakdown:
         self._wrap(Slave, "get_real_vr", "getReal (coupled outputs)")
         self._wrap(Loop, "interface_jacobian", "partials read + interface Jacobian")
         self._wrap(Loop, "record_row", "recording (monitors read, checks, results file)")
+        self.model = 0.0                  # inside the FMUs' model calls (s)
+        self._in_model = False
 
     def _wrap(self, cls: type, name: str, part: Any) -> None:
         orig = getattr(cls, name)
@@ -124,10 +141,38 @@ class Breakdown:
         self._patches.append((cls, name, orig))
         setattr(cls, name, timed)
 
+    def _wrap_models(self) -> None:
+        """Time the model calls of the FMUs' copies of the model code (modules loaded by
+        the FMUs under their own package, ``ttbi_<kind>_<key>.…``; the monolithic solver's
+        own modules are not touched)."""
+        bd = self
+        for name, module in list(sys.modules.items()):
+            for suffix, (cls_name, calls) in MODEL_CALLS.items():
+                if not (name.startswith("ttbi_") and name.endswith("." + suffix)):
+                    continue
+                cls = getattr(module, cls_name)
+                for call in calls:
+                    orig = getattr(cls, call)
+
+                    def timed(obj: Any, *a: Any, _orig: Any = orig, **k: Any) -> Any:
+                        if not bd.on or bd._in_model:
+                            return _orig(obj, *a, **k)
+                        bd._in_model = True
+                        t0 = time.perf_counter()
+                        try:
+                            return _orig(obj, *a, **k)
+                        finally:
+                            bd.model += time.perf_counter() - t0
+                            bd._in_model = False
+
+                    self._patches.append((cls, call, orig))
+                    setattr(cls, call, timed)
+
     def step_started(self, n: int) -> None:
         """Called at the start of the monolithic step after macro step n."""
         now = time.perf_counter()
         if n == 1:
+            self._wrap_models()
             self.on, self._start = True, now
         self._last, self.steps = now, n - 1
 
@@ -149,6 +194,8 @@ class Breakdown:
         out["master (iteration, extrapolation, checks, the rest)"] = (
             1e3 * total / n - sum(out.values()))
         out["co-simulation step (steps 2…)"] = 1e3 * total / n
+        out["of which inside the models' calls (physics)"] = 1e3 * self.model / n
+        out["of which the FMI layer, FMU runtime and master"] = 1e3 * (total - self.model) / n
         return out
 
 
