@@ -29,28 +29,6 @@ SPARSE_CUT = 1e-16
 GAP = 8
 
 
-def _segments(col: np.ndarray, rows: np.ndarray, vals: np.ndarray, n_cols: int
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Segments of entries ``(col, rows, vals)`` sorted by column, then row: segment counts
-    per column (n_cols,), segment start positions and lengths, and the values of all
-    segments back to back (zeros in the merged gaps)."""
-    if not rows.size:
-        return (np.zeros(n_cols, dtype=np.int64), np.zeros(0, dtype=np.int32),
-                np.zeros(0, dtype=np.int32), np.zeros(0))
-    new = np.ones(rows.size, dtype=bool)
-    new[1:] = (col[1:] != col[:-1]) | (rows[1:] - rows[:-1] > GAP)
-    first = np.flatnonzero(new)
-    last = np.append(first[1:] - 1, rows.size - 1)
-    start = rows[first]
-    length = rows[last] - start + 1
-    offset = np.concatenate([[0], np.cumsum(length)[:-1]])
-    seg = np.cumsum(new) - 1                            # segment of each entry
-    dense = np.zeros(int(length.sum()))
-    dense[offset[seg] + rows - start[seg]] = vals
-    counts = np.bincount(col[first], minlength=n_cols)
-    return counts, start.astype(np.int32), length.astype(np.int32), dense
-
-
 class SparseColumns:
     """Columns 0 … n − 1 as segments: column c has the segments ``cseg[c] … cseg[c+1] − 1``;
     segment s covers window positions ``start[s] … start[s] + length[s] − 1`` with the
@@ -66,7 +44,7 @@ class SparseColumns:
 
     def _store(self, first: int, counts: np.ndarray, start: np.ndarray, length: np.ndarray,
                dense: np.ndarray) -> None:
-        """Append the segments of columns first, first + 1, … (``_segments``' output)."""
+        """Append the segments of columns first, first + 1, … (:func:`kernels.segments`' output)."""
         end = first + counts.size
         if end + 1 > self.cseg.size:
             grown = np.full(max(2 * self.cseg.size, end + 1), self.cseg[first], dtype=np.int64)
@@ -92,7 +70,7 @@ class SparseColumns:
         """Store columns start … end − 1 from the full columns Y (n_w, end − start)."""
         counts, rows, vals = kernels.sparsify(Y, SPARSE_CUT)
         col = np.repeat(np.arange(end - start), counts)
-        self._store(start, *_segments(col, rows, vals, end - start))
+        self._store(start, *kernels.segments(col, rows, vals, end - start, GAP))
 
     def entries(self, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The stored entries of the columns ``cols`` (the zeros of merged gaps too):

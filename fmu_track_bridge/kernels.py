@@ -199,6 +199,29 @@ def sparsify_reference(Y: np.ndarray, cut: float) -> tuple[np.ndarray, np.ndarra
     return np.bincount(cols, minlength=Y.shape[1]), rows, Y[rows, cols]
 
 
+def segments(col: np.ndarray, rows: np.ndarray, vals: np.ndarray, n_cols: int, gap: int
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A segment store of the entries ``(col, rows, vals)`` sorted by column, then row:
+    segment counts per column (n_cols,), segment start positions and lengths (int32), and
+    the values of all segments back to back. Entries of one column whose rows differ by at
+    most ``gap`` share a segment, the rows between them hold zeros."""
+    if not rows.size:
+        return (np.zeros(n_cols, dtype=np.int64), np.zeros(0, dtype=np.int32),
+                np.zeros(0, dtype=np.int32), np.zeros(0))
+    new = np.ones(rows.size, dtype=bool)
+    new[1:] = (col[1:] != col[:-1]) | (rows[1:] - rows[:-1] > gap)
+    first = np.flatnonzero(new)
+    last = np.append(first[1:] - 1, rows.size - 1)
+    start = rows[first]
+    length = rows[last] - start + 1
+    offset = np.concatenate([[0], np.cumsum(length)[:-1]])
+    seg = np.cumsum(new) - 1                            # segment of each entry
+    dense = np.zeros(int(length.sum()))
+    dense[offset[seg] + rows - start[seg]] = vals
+    counts = np.bincount(col[first], minlength=n_cols)
+    return counts, start.astype(np.int32), length.astype(np.int32), dense
+
+
 def remap_segments_reference(cseg: np.ndarray, start: np.ndarray, length: np.ndarray,
                              off: np.ndarray, val: np.ndarray, cols: np.ndarray,
                              old_dofs: np.ndarray, new_pos: np.ndarray, gap: int
@@ -208,13 +231,9 @@ def remap_segments_reference(cseg: np.ndarray, start: np.ndarray, length: np.nda
     dropped); stored zeros are dropped too. Returns the new store of columns 0, 1, … as
     ``(segments per column, segment starts (int32), lengths (int32), values)``: runs of
     entries of one column whose positions differ by at most ``gap`` form one segment, the
-    positions between them hold zeros (:func:`fmu_track_bridge.columns._segments`). The
-    new positions must ascend with the old ones (both numberings sorted by global DOF)."""
+    positions between them hold zeros (:func:`segments`). The new positions must ascend
+    with the old ones (both numberings sorted by global DOF)."""
     cols = np.asarray(cols, dtype=np.int64)
-    empty = (np.zeros(cols.size, dtype=np.int64), np.zeros(0, dtype=np.int32),
-             np.zeros(0, dtype=np.int32), np.zeros(0))
-    if not cols.size:
-        return empty
     nseg = cseg[cols + 1] - cseg[cols]
     seg = index_ranges(cseg[cols], nseg)
     n = length[seg].astype(np.int64)
@@ -224,21 +243,7 @@ def remap_segments_reference(cseg: np.ndarray, start: np.ndarray, length: np.nda
     j = np.repeat(np.repeat(np.arange(cols.size), nseg), n)
     where = new_pos[old_dofs[pos]]
     keep = (where >= 0) & (vals != 0.0)
-    j, rows, vals = j[keep], where[keep], vals[keep]
-    if not rows.size:
-        return empty
-    new = np.ones(rows.size, dtype=bool)
-    new[1:] = (j[1:] != j[:-1]) | (rows[1:] - rows[:-1] > gap)
-    first = np.flatnonzero(new)
-    last = np.append(first[1:] - 1, rows.size - 1)
-    s0 = rows[first]
-    seg_len = rows[last] - s0 + 1
-    offset = np.concatenate([[0], np.cumsum(seg_len)[:-1]])
-    of_entry = np.cumsum(new) - 1
-    dense = np.zeros(int(seg_len.sum()))
-    dense[offset[of_entry] + rows - s0[of_entry]] = vals
-    counts = np.bincount(j[first], minlength=cols.size)
-    return counts, s0.astype(np.int32), seg_len.astype(np.int32), dense
+    return segments(j[keep], where[keep], vals[keep], cols.size, gap)
 
 
 if COMPILED:
