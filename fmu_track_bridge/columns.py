@@ -20,7 +20,6 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
-from .kernels import index_ranges
 
 #: entries of a column kept: above this fraction of its largest (the updates equal the
 #: solve's to round-off: measured ≤ 1.4e-12 of the wheel forces over a crossing)
@@ -75,15 +74,8 @@ class SparseColumns:
     def entries(self, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The stored entries of the columns ``cols`` (the zeros of merged gaps too):
         ``(j, positions, values)``, j the index into ``cols`` of each entry's column."""
-        cols = np.asarray(cols, dtype=np.int64)
-        nseg = self.cseg[cols + 1] - self.cseg[cols]
-        seg = index_ranges(self.cseg[cols], nseg)
-        j = np.repeat(np.arange(cols.size), nseg)
-        n = self.length[seg].astype(np.int64)
-        k = index_ranges(np.zeros(seg.size, dtype=np.int64), n)    # index within the segment
-        pos = np.repeat(self.start[seg].astype(np.int64), n) + k
-        vals = self.val[np.repeat(self.off[seg], n) + k]
-        return np.repeat(j, n), pos, vals
+        return kernels.segment_entries(self.cseg, self.start, self.length, self.off,
+                                       self.val, cols)
 
     def inherited(self, cols_old: np.ndarray, old_dofs: np.ndarray, new_pos: np.ndarray,
                   capacity: int) -> SparseColumns:

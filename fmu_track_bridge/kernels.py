@@ -29,23 +29,35 @@ def index_ranges(first: np.ndarray, counts: np.ndarray) -> np.ndarray:
             + np.repeat(np.asarray(first, dtype=np.int64), counts))
 
 
+def segment_entries(cseg: np.ndarray, start: np.ndarray, length: np.ndarray,
+                    off: np.ndarray, val: np.ndarray, cols: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every stored entry (the zeros of merged gaps too) of the columns ``cols`` of a
+    segment store: column c is the segments ``cseg[c] … cseg[c+1] − 1``, segment s the
+    values ``val[off[s]:off[s] + length[s]]`` at positions ``start[s] …``
+    (:class:`fmu_track_bridge.columns.SparseColumns`). Returns ``(j, positions, values)``,
+    j the index into ``cols`` of each entry's column, in store order."""
+    cols = np.asarray(cols, dtype=np.int64)
+    nseg = cseg[cols + 1] - cseg[cols]
+    seg = index_ranges(cseg[cols], nseg)
+    n = length[seg].astype(np.int64)
+    k = index_ranges(np.zeros(seg.size, dtype=np.int64), n)    # index within the segment
+    pos = np.repeat(start[seg].astype(np.int64), n) + k
+    vals = val[np.repeat(off[seg], n) + k]
+    return np.repeat(np.repeat(np.arange(cols.size), nseg), n), pos, vals
+
+
 def scatter_segments_reference(u: np.ndarray, cseg: np.ndarray, start: np.ndarray,
                                length: np.ndarray, off: np.ndarray, val: np.ndarray,
                                slots: np.ndarray, w: np.ndarray) -> None:
-    """u += Σ_k w[k]·column(slots[k]) in place, column c stored as the segments
-    ``cseg[c] … cseg[c+1] − 1``, segment s the values ``val[off[s]:off[s] + length[s]]``
-    at positions ``start[s] …`` (:class:`fmu_track_bridge.columns.SparseColumns`)."""
+    """u += Σ_k w[k]·column(slots[k]) in place, the columns of a segment store
+    (:func:`segment_entries`)."""
     keep = w != 0.0
     slots, w = slots[keep], w[keep]
     if not slots.size:
         return
-    nseg = cseg[slots + 1] - cseg[slots]
-    seg = index_ranges(cseg[slots], nseg)
-    n = length[seg].astype(np.int64)
-    k = index_ranges(np.zeros(seg.size, dtype=np.int64), n)
-    pos = np.repeat(start[seg].astype(np.int64), n) + k
-    vals = val[np.repeat(off[seg], n) + k] * np.repeat(np.repeat(w, nseg), n)
-    u += np.bincount(pos, vals, minlength=u.size)
+    j, pos, vals = segment_entries(cseg, start, length, off, val, slots)
+    u += np.bincount(pos, vals * w[j], minlength=u.size)
 
 
 def newmark_velocity_acceleration_reference(u1: np.ndarray, u: np.ndarray, v: np.ndarray,
@@ -234,13 +246,7 @@ def remap_segments_reference(cseg: np.ndarray, start: np.ndarray, length: np.nda
     positions between them hold zeros (:func:`segments`). The new positions must ascend
     with the old ones (both numberings sorted by global DOF)."""
     cols = np.asarray(cols, dtype=np.int64)
-    nseg = cseg[cols + 1] - cseg[cols]
-    seg = index_ranges(cseg[cols], nseg)
-    n = length[seg].astype(np.int64)
-    k = index_ranges(np.zeros(seg.size, dtype=np.int64), n)
-    pos = np.repeat(start[seg].astype(np.int64), n) + k
-    vals = val[np.repeat(off[seg], n) + k]
-    j = np.repeat(np.repeat(np.arange(cols.size), nseg), n)
+    j, pos, vals = segment_entries(cseg, start, length, off, val, cols)
     where = new_pos[old_dofs[pos]]
     keep = (where >= 0) & (vals != 0.0)
     return segments(j[keep], where[keep], vals[keep], cols.size, gap)
